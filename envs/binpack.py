@@ -1,0 +1,365 @@
+"""The single-bin packing MDP of the R2 paper (sec. 3.2) as gymnasium environments.
+
+``BinPack2D-v0`` / ``BinPack3D-v0``. The state holds every item and its placement; an action picks one
+feasible placement (item, orientation, position) from a candidate set (see :mod:`sb3_r2.envs.geometry`
+for the rule). The reward is 0 until the last item is placed, then ``C*/C`` (eq. 1).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sb3_r2.envs.generator import generate
+from sb3_r2.envs.geometry import bin_cost, candidate_placements, from_internal, ideal_cost, orientations, to_internal
+from sb3_r2.envs.instances import InstanceSet, load_instances, parse_items
+
+__all__ = ["BinPack2DEnv", "BinPack3DEnv", "BinPackEnv", "BinPackState", "default_max_candidates"]
+
+
+def default_max_candidates(dim: int, n_items: int) -> int:
+    """Default candidate cap ``K``: ``32 + 8 N`` in 2D, ``32 + 24 N`` in 3D.
+
+    Chosen from measured candidate counts (``benchmarks/bench_env.py``) so that pruning is rare at 10
+    to 30 items while observation tensors stay small.
+    """
+    return 32 + (8 if dim == 2 else 24) * n_items
+
+
+@dataclass(frozen=True)
+class _Instance:
+    """Per-episode constants, shared by reference between states (never mutated)."""
+
+    items: np.ndarray  # (n, dim) as given
+    o_size: np.ndarray  # (R, 3) internal sizes of every distinct rotation of every item
+    o_item: np.ndarray  # (R,)
+    cls: np.ndarray  # (n,) shape class
+    volumes: np.ndarray  # (n,)
+    total_volume: float
+    ideal_cost: float
+    scale: float  # side of the ideal square/cube; features are divided by it
+    instance_id: str | None
+
+
+class BinPackState(NamedTuple):
+    """Immutable snapshot of an episode (the search protocol's state; see :mod:`sb3_r2.common.protocol`).
+
+    Arrays are never written after creation, so ``get_state``/``set_state`` are O(1) and a state can be
+    kept in a search tree as is. Coordinates are internal 3D (see :mod:`sb3_r2.envs.geometry`).
+    """
+
+    inst: _Instance
+    placed: np.ndarray  # (n,) bool
+    pos: np.ndarray  # (n, 3) int64
+    size: np.ndarray  # (n, 3) int64
+    order: np.ndarray  # (n,) placement step of each item, -1 if unplaced
+    t: int
+    extents: np.ndarray  # (3,) int64
+    placed_volume: float
+    cand_row: np.ndarray  # (M,) orientation row per candidate, M <= K
+    cand_pos: np.ndarray  # (M, 3)
+    cand_ext: np.ndarray  # (M, 3) extents after the move
+    n_raw_candidates: int  # before pruning to K
+
+
+class BinPackEnv(gym.Env):
+    """Pack all items into one bin of minimal surface (2D: perimeter) from the origin.
+
+    :param dim: 2 or 3. Gravity is along the last axis (y in 2D, z in 3D).
+    :param n_items: items per generated instance (ignored when ``instances`` is given).
+    :param side: side of the square/cube that generated instances are cut from (appendix A).
+    :param instances: cycle through these instead of generating: an :class:`InstanceSet`, a path to an
+        instances file, or a list of ``(N_i, dim)`` item arrays. ``reset(options={"instance": k})`` picks
+        one; ``reset(options={"items": array})`` plays any item list of at most ``n_items`` items.
+    :param support: require centre-of-gravity support (sec. 3.1).
+    :param max_candidates: size ``K`` of the action space; when a state has more candidates, the ``K``
+        whose move gives the smallest bin cost are kept (ties: generation order). Default
+        :func:`default_max_candidates`.
+    :param render_mode: ``"ansi"`` or ``"rgb_array"``.
+    """
+
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        dim: int = 3,
+        n_items: int = 10,
+        side: int = 10,
+        instances: InstanceSet | str | os.PathLike | list | None = None,
+        support: bool = True,
+        max_candidates: int | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.dim = dim
+        self.side = int(side)
+        self.support = bool(support)
+        self.render_mode = render_mode
+        self._instances: InstanceSet | None = None
+        if instances is not None:
+            if isinstance(instances, (str, os.PathLike)):
+                instances = load_instances(instances)
+            elif not isinstance(instances, InstanceSet):
+                instances = InstanceSet(dim, [parse_items(np.asarray(x).tolist(), dim) for x in instances])
+            if instances.dim != dim:
+                raise ValueError(f"instances are {instances.dim}D but the environment is {dim}D")
+            n_items = instances.max_items
+            self._instances = instances
+        elif int(n_items) != n_items or not 1 <= n_items <= self.side**dim:
+            raise ValueError(f"n_items must be an integer in [1, side**dim], got {n_items!r}")
+        self.n_items = int(n_items)
+        self.max_candidates = int(max_candidates) if max_candidates is not None else default_max_candidates(dim, self.n_items)
+        if self.max_candidates < 1:
+            raise ValueError(f"max_candidates must be >= 1, got {max_candidates!r}")
+        self._axes = [0, 1, 2] if dim == 3 else [0, 2]
+        self.item_features = 3 * dim + 2
+        self.action_features = 3 * dim + 4
+        k, n = self.max_candidates, self.n_items
+        self.observation_space = spaces.Dict(
+            {
+                "items": spaces.Box(0.0, np.inf, (n, self.item_features), np.float32),
+                "actions": spaces.Box(0.0, np.inf, (k, self.action_features), np.float32),
+                "action_mask": spaces.Box(0, 1, (k,), np.bool_),
+            }
+        )
+        self.action_space = spaces.Discrete(k)
+        self._next_instance = 0
+        self._s: BinPackState | None = None
+
+    # ------------------------------------------------------------------ episode set-up
+    def _make_instance(self, items: np.ndarray, instance_id: str | None) -> _Instance:
+        items = np.asarray(items, dtype=np.int64)
+        o_size, o_item = [], []
+        for i, it in enumerate(items):
+            for o in orientations(it):
+                o_size.append(to_internal(o, self.dim, 1))
+                o_item.append(i)
+        keys = [tuple(sorted(it.tolist())) for it in items]
+        first: dict[tuple, int] = {}
+        cls = np.array([first.setdefault(key, len(first)) for key in keys], dtype=np.int64)
+        vol = np.prod(items, axis=1).astype(np.float64)
+        total = float(vol.sum())
+        return _Instance(
+            items=items,
+            o_size=np.array(o_size, dtype=np.int64),
+            o_item=np.array(o_item, dtype=np.int64),
+            cls=cls,
+            volumes=vol,
+            total_volume=total,
+            ideal_cost=ideal_cost(total, self.dim),
+            scale=total ** (1.0 / self.dim),
+            instance_id=instance_id,
+        )
+
+    def _cost(self, ext3: np.ndarray) -> np.ndarray:
+        return bin_cost(ext3[..., self._axes])
+
+    def _with_candidates(self, inst: _Instance, placed, pos, size, order, t, extents, placed_volume) -> BinPackState:
+        n = len(inst.items)
+        if t >= n:
+            empty = np.zeros((0, 3), np.int64)
+            return BinPackState(inst, placed, pos, size, order, t, extents, placed_volume, np.zeros(0, np.int64), empty, empty, 0)
+        rows, cpos = candidate_placements(pos, size, placed, inst.o_size, inst.o_item, inst.cls, support=self.support, flat=self.dim == 2)
+        ext = np.maximum(extents, cpos + inst.o_size[rows])
+        m = len(rows)
+        if m > self.max_candidates:
+            # keep the K cheapest moves; a stable sort makes ties follow generation order
+            keep = np.sort(np.argsort(self._cost(ext), kind="stable")[: self.max_candidates])
+            rows, cpos, ext = rows[keep], cpos[keep], ext[keep]
+        return BinPackState(inst, placed, pos, size, order, t, extents, placed_volume, rows, cpos, ext, m)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        instance_id = None
+        if "items" in options:
+            items = parse_items(np.asarray(options["items"]).tolist(), self.dim, where="options['items']")
+            if len(items) > self.n_items:
+                raise ValueError(f"options['items'] has {len(items)} items, the environment holds at most {self.n_items}")
+        elif self._instances is not None:
+            k = int(options.get("instance", self._next_instance)) % len(self._instances)
+            self._next_instance = k + 1
+            items, instance_id = self._instances.items[k], self._instances.ids[k]
+        else:
+            items = generate(self.dim, self.n_items, self.side, self.np_random)
+        inst = self._make_instance(items, instance_id)
+        n = len(items)
+        self._s = self._with_candidates(
+            inst,
+            np.zeros(n, bool),
+            np.zeros((n, 3), np.int64),
+            np.zeros((n, 3), np.int64),
+            np.full(n, -1, np.int64),
+            0,
+            np.zeros(3, np.int64),
+            0.0,
+        )
+        info = {"n_candidates": len(self._s.cand_row)}
+        if instance_id is not None:
+            info["instance_id"] = instance_id
+        return self.observe(), info
+
+    # ------------------------------------------------------------------ search protocol
+    def get_state(self) -> BinPackState:
+        """Snapshot of the current episode (O(1): states are immutable)."""
+        if self._s is None:
+            raise RuntimeError("call reset() before get_state()")
+        return self._s
+
+    def set_state(self, state: BinPackState) -> None:
+        """Restore a snapshot from :meth:`get_state` (of this or any env of the same configuration)."""
+        if not isinstance(state, BinPackState):
+            raise TypeError(f"expected a BinPackState, got {type(state).__name__}")
+        self._s = state
+
+    # ------------------------------------------------------------------ MDP
+    def action_masks(self) -> np.ndarray:
+        """Legal actions, shape ``(K,)`` bool (sb3-contrib's MaskablePPO calls this)."""
+        mask = np.zeros(self.max_candidates, dtype=bool)
+        if self._s is not None:
+            mask[: len(self._s.cand_row)] = True
+        return mask
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """Observation of the current state (what ``reset``/``step`` return)."""
+        s = self._s
+        assert s is not None
+        inst = s.inst
+        d, n, k = self.dim, len(inst.items), self.max_candidates
+        inv = 1.0 / inst.scale
+        items = np.zeros((self.n_items, self.item_features), np.float32)
+        items[:n, :d] = -np.sort(-inst.items, axis=1) * inv
+        items[:n, d] = 1.0
+        items[:n, d + 1] = s.placed
+        items[:n, d + 2 : 2 * d + 2] = from_internal(s.pos, d) * inv
+        items[:n, 2 * d + 2 :] = from_internal(s.size, d) * inv
+        m = len(s.cand_row)
+        actions = np.zeros((k, self.action_features), np.float32)
+        if m:
+            csize = inst.o_size[s.cand_row]
+            vol_after = s.placed_volume + inst.volumes[inst.o_item[s.cand_row]]
+            ext = s.cand_ext[:, self._axes].astype(np.float64)
+            actions[:m, :d] = from_internal(csize, d) * inv
+            actions[:m, d : 2 * d] = from_internal(s.cand_pos, d) * inv
+            actions[:m, 2 * d : 3 * d] = ext * inv
+            actions[:m, 3 * d] = ideal_cost(1.0, d) * vol_after ** ((d - 1) / d) / bin_cost(ext)
+            actions[:m, 3 * d + 1] = vol_after / np.prod(ext, axis=1)
+            actions[:m, 3 * d + 2] = (s.t + 1) / n
+            actions[:m, 3 * d + 3] = inst.volumes[inst.o_item[s.cand_row]] / inst.total_volume
+        return {"items": items, "actions": actions, "action_mask": self.action_masks()}
+
+    def _check_action(self, action: Any) -> int:
+        s = self._s
+        if s is None:
+            raise RuntimeError("call reset() before step()")
+        try:
+            a = int(action)
+            ok = a == action
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ValueError(f"action must be an integer index, got {action!r}")
+        if s.t >= len(s.inst.items):
+            raise ValueError("the episode is over (all items placed); call reset()")
+        if not 0 <= a < self.max_candidates:
+            raise ValueError(f"action {a} is out of range [0, {self.max_candidates})")
+        if a >= len(s.cand_row):
+            raise ValueError(f"action {a} is masked out: this state has {len(s.cand_row)} legal placements")
+        return a
+
+    def step(self, action: Any):
+        a = self._check_action(action)
+        s = self._s
+        assert s is not None
+        inst = s.inst
+        row = s.cand_row[a]
+        it = int(inst.o_item[row])
+        placed = s.placed.copy()
+        placed[it] = True
+        pos = s.pos.copy()
+        pos[it] = s.cand_pos[a]
+        size = s.size.copy()
+        size[it] = inst.o_size[row]
+        order = s.order.copy()
+        order[it] = s.t
+        self._s = self._with_candidates(
+            inst, placed, pos, size, order, s.t + 1, s.cand_ext[a], s.placed_volume + float(inst.volumes[it])
+        )
+        terminated = self._s.t == len(inst.items)
+        info: dict[str, Any] = {"n_candidates": len(self._s.cand_row)}
+        reward = 0.0
+        if terminated:
+            info.update(self.episode_summary())
+            reward = info["reward"]
+        return self.observe(), reward, terminated, False, info
+
+    # ------------------------------------------------------------------ results
+    def packing(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(positions, sizes)`` of the current state in the env's dimension, shape ``(n, dim)`` each."""
+        s = self.get_state()
+        return from_internal(s.pos, self.dim).copy(), from_internal(s.size, self.dim).copy()
+
+    def episode_summary(self) -> dict[str, Any]:
+        """Terminal ``info``: ``placements``, ``cost``, ``ideal_cost``, ``reward`` and ``is_success``."""
+        s = self.get_state()
+        pos, size = self.packing()
+        cost = float(self._cost(s.extents))
+        reward = float(s.inst.ideal_cost / cost)
+        placements = [{"item": i, "position": pos[i].tolist(), "size": size[i].tolist()} for i in np.argsort(s.order)]
+        out: dict[str, Any] = {
+            "placements": placements,
+            "cost": cost,
+            "ideal_cost": float(s.inst.ideal_cost),
+            "reward": reward,
+            "is_success": bool(abs(reward - 1.0) < 1e-9),
+        }
+        if s.inst.instance_id is not None:
+            out["instance_id"] = s.inst.instance_id
+        return out
+
+    def candidates(self) -> list[dict[str, Any]]:
+        """Legal placements of the current state as ``{"item", "position", "size"}`` dicts (index = action)."""
+        s = self.get_state()
+        pos = from_internal(s.cand_pos, self.dim)
+        size = from_internal(s.inst.o_size[s.cand_row], self.dim)
+        items = s.inst.o_item[s.cand_row]
+        return [{"item": int(items[a]), "position": pos[a].tolist(), "size": size[a].tolist()} for a in range(len(items))]
+
+    @property
+    def items(self) -> np.ndarray:
+        """Items of the current episode, shape ``(n, dim)``."""
+        return self.get_state().inst.items
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='ansi' or 'rgb_array'")
+            return None
+        from sb3_r2.envs.render import render_ansi, render_rgb
+
+        pos, size = self.packing()
+        placed = self.get_state().placed
+        if self.render_mode == "ansi":
+            return render_ansi(pos[placed], size[placed], np.flatnonzero(placed))
+        return render_rgb(pos[placed], size[placed], np.flatnonzero(placed))
+
+
+class BinPack2DEnv(BinPackEnv):
+    """``BinPack2D-v0``: :class:`BinPackEnv` with ``dim=2``."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(dim=2, **kwargs)
+
+
+class BinPack3DEnv(BinPackEnv):
+    """``BinPack3D-v0``: :class:`BinPackEnv` with ``dim=3``."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(dim=3, **kwargs)

@@ -1,0 +1,283 @@
+"""Geometry of the single-bin packing problem of the R2 paper (sec. 3.1).
+
+Everything here works in *internal 3D coordinates* ``(x, y, z)`` with gravity along ``z``. A 2D
+instance ``(w, h)`` is embedded as ``(w, 1, h)``: the dummy middle axis has length 1 for every item, so
+a single compiled kernel serves both dimensions. :func:`to_internal` / :func:`from_internal` convert.
+
+Array shapes follow the mctx convention and are documented on every function: ``N`` items, ``P`` placed
+items, ``R`` orientation rows, ``M`` candidates.
+
+Candidate rule (documented in the README, "Candidate placements"):
+
+1. horizontal coordinates ``x`` from ``{0} ∪ {x_j + sx_j}`` and ``y`` from ``{0} ∪ {y_j + sy_j}`` over
+   placed items ``j`` (all combinations);
+2. the item is dropped from above: ``z`` is the highest top among placed items whose footprint
+   overlaps the item's footprint (open intervals), or 0;
+3. with ``support=True``, when ``z > 0`` the item's centre of gravity (footprint centre) must lie in the
+   closed footprint of a placed item whose top is exactly ``z``;
+4. the placement is kept only if it is *tight* along each horizontal axis: at 0, or touching the far
+   face of a placed item that overlaps it (open intervals) along the two other axes;
+5. only one representative (lowest index) of each group of unplaced items with equal sorted dimensions
+   generates candidates, and equal orientations of one item are deduplicated.
+
+If rule 4 leaves nothing (rare), rule 4 is dropped for that state, so an episode never dead-ends:
+``x = max extent, y = 0`` lies beyond every placed item and is always floor-supported.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numba as nb
+import numpy as np
+
+__all__ = [
+    "bin_cost",
+    "candidate_placements",
+    "check_packing",
+    "ideal_cost",
+    "orientations",
+    "packing_reward",
+]
+
+
+def orientations(dims: np.ndarray) -> np.ndarray:
+    """Distinct axis-aligned rotations of one item.
+
+    :param dims: item dimensions, shape ``(dim,)`` with ``dim`` 2 or 3.
+    :return: distinct permutations, shape ``(R, dim)``, in lexicographic order of the permutation
+        index (so the identity comes first); 2 at most in 2D, 6 at most in 3D.
+    """
+    dims = np.asarray(dims, dtype=np.int64)
+    seen: list[tuple[int, ...]] = []
+    for perm in itertools.permutations(range(len(dims))):
+        t = tuple(int(dims[p]) for p in perm)
+        if t not in seen:
+            seen.append(t)
+    return np.array(seen, dtype=np.int64)
+
+
+def to_internal(a: np.ndarray, dim: int, fill: int) -> np.ndarray:
+    """Embed ``(..., dim)`` coordinates into internal 3D coordinates ``(..., 3)``.
+
+    :param fill: value of the dummy middle axis in 2D (1 for sizes, 0 for positions).
+    """
+    a = np.asarray(a, dtype=np.int64)
+    if dim == 3:
+        return a
+    out = np.full(a.shape[:-1] + (3,), fill, dtype=np.int64)
+    out[..., 0] = a[..., 0]
+    out[..., 2] = a[..., 1]
+    return out
+
+
+def from_internal(a: np.ndarray, dim: int) -> np.ndarray:
+    """Inverse of :func:`to_internal`: ``(..., 3)`` to ``(..., dim)``."""
+    return a if dim == 3 else a[..., [0, 2]]
+
+
+def bin_cost(extents: np.ndarray) -> np.ndarray:
+    """Cost ``C`` of the minimal bin (sec. 3.2): ``W + H`` in 2D, ``LW + WH + LH`` in 3D.
+
+    :param extents: bin extents, shape ``(..., dim)``.
+    :return: costs, shape ``(...)``.
+    """
+    e = np.asarray(extents, dtype=np.float64)
+    if e.shape[-1] == 2:
+        return e[..., 0] + e[..., 1]
+    return e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 0] * e[..., 2]
+
+
+def ideal_cost(total_volume: float, dim: int) -> float:
+    """Cost ``C*`` of the ideal square/cube whose area/volume equals ``total_volume``."""
+    side = float(total_volume) ** (1.0 / dim)
+    if round(side) ** dim == total_volume:
+        side = float(round(side))  # exact for perfect squares/cubes, so an optimal packing scores exactly 1.0
+    return 2.0 * side if dim == 2 else 3.0 * side * side
+
+
+def packing_reward(items: np.ndarray, positions: np.ndarray, sizes: np.ndarray) -> float:
+    """MDP terminal reward ``C*/C`` (eq. 1) recomputed from a complete packing.
+
+    :param items: item dimensions, shape ``(N, dim)``.
+    :param positions: bottom-left(-front) corners, shape ``(N, dim)``.
+    :param sizes: rotated sizes, shape ``(N, dim)``.
+    """
+    items = np.asarray(items, dtype=np.int64)
+    dim = items.shape[1]
+    extents = (np.asarray(positions, dtype=np.int64) + np.asarray(sizes, dtype=np.int64)).max(axis=0)
+    return float(ideal_cost(float(np.prod(items, axis=1).sum()), dim) / bin_cost(extents))
+
+
+def check_packing(
+    items: np.ndarray, positions: np.ndarray, sizes: np.ndarray, *, support: bool = True
+) -> list[str]:
+    """Independent feasibility check of a complete packing (plain numpy, no shared code with the kernel).
+
+    Checks: one placement per item, integer non-negative positions, sizes are rotations of the item,
+    no two items overlap (positive-volume intersection), and with ``support`` every item off the floor
+    has its centre of gravity in the closed footprint of an item whose top touches its bottom. Gravity
+    is along the last axis.
+
+    :param items: item dimensions, shape ``(N, dim)``.
+    :param positions: shape ``(N, dim)``, row ``i`` is the corner of item ``i``.
+    :param sizes: shape ``(N, dim)``, row ``i`` is the rotated size of item ``i``.
+    :return: human-readable violations; empty means feasible.
+    """
+    items = np.asarray(items)
+    pos = np.asarray(positions)
+    siz = np.asarray(sizes)
+    errors: list[str] = []
+    if pos.shape != items.shape or siz.shape != items.shape:
+        return [f"expected positions and sizes of shape {items.shape}, got {pos.shape} and {siz.shape}"]
+    if not (np.issubdtype(pos.dtype, np.integer) or np.all(np.mod(pos, 1) == 0)):
+        errors.append("positions are not integers")
+    pos = pos.astype(np.int64)
+    siz = siz.astype(np.int64)
+    if (pos < 0).any():
+        errors.append("negative position")
+    for i in range(len(items)):
+        if sorted(siz[i].tolist()) != sorted(np.asarray(items[i]).tolist()):
+            errors.append(f"item {i}: size {siz[i].tolist()} is not a rotation of {np.asarray(items[i]).tolist()}")
+    lo, hi = pos, pos + siz
+    n, d = items.shape
+    for i in range(n):
+        for j in range(i + 1, n):
+            if np.all(lo[i] < hi[j]) and np.all(lo[j] < hi[i]):
+                errors.append(f"items {i} and {j} overlap")
+    if support:
+        g = d - 1
+        for i in range(n):
+            if lo[i, g] == 0:
+                continue
+            centre2 = 2 * lo[i, :g] + siz[i, :g]
+            ok = False
+            for j in range(n):
+                if j != i and hi[j, g] == lo[i, g] and np.all(2 * lo[j, :g] <= centre2) and np.all(centre2 <= 2 * hi[j, :g]):
+                    ok = True
+                    break
+            if not ok:
+                errors.append(f"item {i} at {lo[i].tolist()} has no support under its centre of gravity")
+    return errors
+
+
+@nb.njit(cache=True, nogil=True)
+def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, flat):  # pragma: no cover - compiled
+    n = pos.shape[0]
+    rep = np.zeros(n, np.bool_)
+    seen = np.zeros(n, np.bool_)
+    for i in range(n):
+        if not placed[i] and not seen[cls[i]]:
+            rep[i] = True
+            seen[cls[i]] = True
+    idx = np.empty(n, np.int64)
+    p = 0
+    for j in range(n):
+        if placed[j]:
+            idx[p] = j
+            p += 1
+    plo = np.empty((p, 3), np.int64)
+    phi = np.empty((p, 3), np.int64)
+    for k in range(p):
+        for a in range(3):
+            plo[k, a] = pos[idx[k], a]
+            phi[k, a] = pos[idx[k], a] + size[idx[k], a]
+    xs = np.empty(p + 1, np.int64)
+    ys = np.empty(p + 1, np.int64)
+    xs[0] = 0
+    ys[0] = 0
+    for k in range(p):
+        xs[k + 1] = phi[k, 0]
+        ys[k + 1] = phi[k, 1]
+    xs = np.unique(xs)
+    # flat: a 2D instance, whose dummy middle axis must stay at 0
+    ys = np.zeros(1, np.int64) if flat else np.unique(ys)
+    n_rows = o_size.shape[0]
+    cap = n_rows * xs.shape[0] * ys.shape[0]
+    out_row = np.empty(cap, np.int64)
+    out_pos = np.empty((cap, 3), np.int64)
+    m = 0
+    for r in range(n_rows):
+        it = o_item[r]
+        if placed[it] or not rep[it]:
+            continue
+        a = o_size[r, 0]
+        b = o_size[r, 1]
+        c = o_size[r, 2]
+        for x in xs:
+            for y in ys:
+                z = 0
+                for k in range(p):
+                    if x < phi[k, 0] and plo[k, 0] < x + a and y < phi[k, 1] and plo[k, 1] < y + b:
+                        if phi[k, 2] > z:
+                            z = phi[k, 2]
+                if support and z > 0:
+                    cx2 = 2 * x + a
+                    cy2 = 2 * y + b
+                    ok = False
+                    for k in range(p):
+                        if (
+                            phi[k, 2] == z
+                            and 2 * plo[k, 0] <= cx2
+                            and cx2 <= 2 * phi[k, 0]
+                            and 2 * plo[k, 1] <= cy2
+                            and cy2 <= 2 * phi[k, 1]
+                        ):
+                            ok = True
+                            break
+                    if not ok:
+                        continue
+                if strict:
+                    tx = x == 0
+                    if not tx:
+                        for k in range(p):
+                            if phi[k, 0] == x and y < phi[k, 1] and plo[k, 1] < y + b and z < phi[k, 2] and plo[k, 2] < z + c:
+                                tx = True
+                                break
+                    if not tx:
+                        continue
+                    ty = y == 0
+                    if not ty:
+                        for k in range(p):
+                            if phi[k, 1] == y and x < phi[k, 0] and plo[k, 0] < x + a and z < phi[k, 2] and plo[k, 2] < z + c:
+                                ty = True
+                                break
+                    if not ty:
+                        continue
+                out_row[m] = r
+                out_pos[m, 0] = x
+                out_pos[m, 1] = y
+                out_pos[m, 2] = z
+                m += 1
+    return out_row[:m], out_pos[:m]
+
+
+def candidate_placements(
+    pos: np.ndarray,
+    size: np.ndarray,
+    placed: np.ndarray,
+    o_size: np.ndarray,
+    o_item: np.ndarray,
+    cls: np.ndarray,
+    *,
+    support: bool = True,
+    flat: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Feasible candidate placements of a state, in internal 3D coordinates (see the module docstring).
+
+    :param pos: positions of all items, shape ``(N, 3)`` (rows of unplaced items are ignored).
+    :param size: rotated sizes of all items, shape ``(N, 3)`` (rows of unplaced items are ignored).
+    :param placed: placed flags, shape ``(N,)``.
+    :param o_size: orientation table, shape ``(R, 3)``: every distinct rotation of every item.
+    :param o_item: item of each orientation row, shape ``(R,)``.
+    :param cls: shape class of each item, shape ``(N,)``, values in ``[0, N)``: items with equal sorted
+        dimensions share a class, and only the lowest-index unplaced item of a class generates candidates.
+    :param support: enforce centre-of-gravity support.
+    :param flat: a 2D instance embedded by :func:`to_internal`: the dummy middle axis stays at 0.
+    :return: ``(rows, positions)``: orientation row per candidate, shape ``(M,)``, and the dropped
+        position, shape ``(M, 3)``, ordered by (row, x, y).
+    """
+    rows, cpos = _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, True, flat)
+    if rows.shape[0] == 0:
+        rows, cpos = _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, False, flat)
+    return rows, cpos

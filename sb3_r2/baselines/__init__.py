@@ -1,0 +1,94 @@
+"""Solution methods behind ``sb3-r2 solve --method NAME``.
+
+Every method is a function ``solve(items, dim, opts) -> SolveResult`` registered by name in
+:data:`METHODS` as ``"module:function"`` and imported on first use, so a method whose optional
+dependency is missing fails with a clear message only when it is asked for.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["METHODS", "MissingDependencyError", "SolveOptions", "SolveResult", "get_method"]
+
+
+@dataclass
+class SolveOptions:
+    """Options shared by all methods; each method reads the ones it understands.
+
+    :param time_limit: seconds per instance (solvers, portfolios), ``None`` for the method's default.
+    :param workers: CPU workers (CP-SAT), ``None`` for all cores of this machine.
+    :param seed: random seed (random play, MCTS roll-outs, multi-start orders).
+    :param simulations: MCTS simulations per move (``mcts``, ``r2``).
+    :param model: path of an R2Zero model (``r2``, ``r2-net``, ``r2-cpsat``); ``None`` for the shipped default.
+    :param starts: number of starts of multi-start heuristics (``ep``).
+    :param beam: beam width (``ep``).
+    :param support: enforce centre-of-gravity support.
+    :param extra: method-specific options.
+    """
+
+    time_limit: float | None = None
+    workers: int | None = None
+    seed: int = 0
+    simulations: int = 300
+    model: str | None = None
+    starts: int = 1
+    beam: int = 1
+    support: bool = True
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SolveResult:
+    """A complete packing: ``positions`` and rotated ``sizes`` of shape ``(N, dim)``, row ``i`` for item ``i``.
+
+    ``extra`` goes into the solutions file next to the reward (e.g. ``{"optimal": True}``).
+    """
+
+    positions: np.ndarray
+    sizes: np.ndarray
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class MissingDependencyError(ImportError):
+    """A method needs an optional dependency that is not installed."""
+
+
+METHODS: dict[str, str] = {
+    "lego": "sb3_r2.baselines.lego:solve",
+    "random": "sb3_r2.baselines.random_play:solve",
+    "cpsat": "sb3_r2.baselines.cpsat:solve",
+    "rectpack": "sb3_r2.baselines.rectpack_portfolio:solve",
+    "ep": "sb3_r2.baselines.extreme_points:solve",
+    "ep-cpsat": "sb3_r2.baselines.extreme_points:solve_ep_cpsat",
+    "mcts": "sb3_r2.r2zero.solve:solve_mcts",
+    "r2": "sb3_r2.r2zero.solve:solve_r2",
+    "r2-net": "sb3_r2.r2zero.solve:solve_r2_net",
+    "r2-cpsat": "sb3_r2.r2zero.solve:solve_r2_cpsat",
+    "supervised": "sb3_r2.r2zero.solve:solve_supervised",
+}
+
+
+def get_method(name: str) -> Callable[[np.ndarray, int, SolveOptions], SolveResult]:
+    """The solve function registered as ``name``.
+
+    :raises ValueError: unknown method.
+    :raises MissingDependencyError: its optional dependency is missing.
+    """
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; choose from {', '.join(sorted(METHODS))}")
+    module, func = METHODS[name].split(":")
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as e:
+        if e.name and not e.name.startswith("sb3_r2"):
+            raise MissingDependencyError(
+                f"method {name!r} needs the package {e.name!r}: pip install 'sb3-r2[solvers]'"
+            ) from None
+        raise
+    return getattr(mod, func)

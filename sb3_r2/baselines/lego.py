@@ -1,0 +1,52 @@
+"""The Lego heuristic of Hu et al. as described in the R2 paper (appendix B, Algorithm "Lego").
+
+Step 0: the item of largest volume, rotated so that ``l >= w >= h`` (x >= y >= z; 2D: x >= y), at the
+origin. Then, repeatedly: among all candidate moves, find the one with the least wasted space
+``1 - V_placed / V_bin`` in the minimal bin after the move; its item is placed next, at the candidate of
+that item with the smallest bin cost (surface; perimeter in 2D). Ties go to less waste, then to the
+lower action index. (The paper's formula writes ``argmin V_placed/V_bin``; minimising waste is what its
+text and Hu et al. describe, so that is what we implement.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sb3_r2.baselines import SolveOptions, SolveResult
+from sb3_r2.envs.binpack import BinPackEnv
+from sb3_r2.envs.geometry import bin_cost, from_internal
+
+__all__ = ["lego_action", "solve"]
+
+
+def lego_action(env: BinPackEnv) -> int:
+    """The Lego heuristic's move in the env's current state."""
+    s = env.get_state()
+    inst = s.inst
+    items = inst.o_item[s.cand_row]
+    if s.t == 0:
+        big = int(np.argmax(inst.volumes))
+        want = -np.sort(-inst.items[big])
+        sizes = from_internal(inst.o_size[s.cand_row], env.dim)
+        ok = np.flatnonzero(
+            (inst.cls[items] == inst.cls[big]) & np.all(sizes == want, axis=1) & np.all(s.cand_pos == 0, axis=1)
+        )
+        if len(ok):
+            return int(ok[0])
+    ext = from_internal(s.cand_ext, env.dim).astype(np.float64)
+    vol_after = s.placed_volume + inst.volumes[items]
+    waste = 1.0 - vol_after / np.prod(ext, axis=1)
+    cost = bin_cost(ext)
+    best_item = items[int(np.argmin(waste))]
+    idx = np.flatnonzero(items == best_item)
+    return int(idx[np.lexsort((idx, waste[idx], cost[idx]))[0]])
+
+
+def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
+    env = BinPackEnv(dim=dim, n_items=len(items), support=opts.support, max_candidates=100_000)
+    env.reset(options={"items": items})
+    done = False
+    while not done:
+        _, _, done, _, _ = env.step(lego_action(env))
+    pos, size = env.packing()
+    return SolveResult(pos, size)

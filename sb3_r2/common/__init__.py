@@ -1,0 +1,1 @@
+"""Machinery shared by the algorithms and wrappers of sb3-r2."""
