@@ -166,8 +166,12 @@ class BinPackEnv(gym.Env):
         n = len(inst.items)
         if t >= n:
             empty = np.zeros((0, 3), np.int64)
-            return BinPackState(inst, placed, pos, size, order, t, extents, placed_volume, np.zeros(0, np.int64), empty, empty, 0)
-        rows, cpos = candidate_placements(pos, size, placed, inst.o_size, inst.o_item, inst.cls, support=self.support, flat=self.dim == 2)
+            return BinPackState(
+                inst, placed, pos, size, order, t, extents, placed_volume, np.zeros(0, np.int64), empty, empty, 0
+            )
+        rows, cpos = candidate_placements(
+            pos, size, placed, inst.o_size, inst.o_item, inst.cls, support=self.support, flat=self.dim == 2
+        )
         ext = np.maximum(extents, cpos + inst.o_size[rows])
         m = len(rows)
         if m > self.max_candidates:

@@ -109,9 +109,7 @@ def packing_reward(items: np.ndarray, positions: np.ndarray, sizes: np.ndarray) 
     return float(ideal_cost(float(np.prod(items, axis=1).sum()), dim) / bin_cost(extents))
 
 
-def check_packing(
-    items: np.ndarray, positions: np.ndarray, sizes: np.ndarray, *, support: bool = True
-) -> list[str]:
+def check_packing(items: np.ndarray, positions: np.ndarray, sizes: np.ndarray, *, support: bool = True) -> list[str]:
     """Independent feasibility check of a complete packing (plain numpy, no shared code with the kernel).
 
     Checks: one placement per item, integer non-negative positions, sizes are rotations of the item,

@@ -33,6 +33,8 @@ def replay_packing(env: BinPackEnv, items: np.ndarray, positions: np.ndarray, si
     for i in order:
         a = action_for(env, positions[i], sizes[i], items[i])
         if a is None:
-            raise ValueError(f"placement of item {i} at {positions[i].tolist()} size {sizes[i].tolist()} is not a legal action")
+            raise ValueError(
+                f"placement of item {i} at {positions[i].tolist()} size {sizes[i].tolist()} is not a legal action"
+            )
         _, reward, _, _, info = env.step(a)
     return float(reward), info

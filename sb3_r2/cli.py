@@ -1,0 +1,173 @@
+"""Command line: ``sb3-r2`` (also ``python -m sb3_r2``).
+
+Sub-commands ``generate`` and ``solve`` live here; others (``train``, ``benchmark``, ``demo``) live in
+their own modules, listed in :data:`SUBCOMMANDS` as ``"module"`` names that define
+``add_arguments(parser)`` and ``run(args) -> int``, imported only when needed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from sb3_r2.baselines import METHODS, MissingDependencyError, SolveOptions, get_method
+from sb3_r2.envs.generator import generate
+from sb3_r2.envs.geometry import check_packing, packing_reward
+from sb3_r2.envs.instances import InstanceFileError, InstanceSet, Solution, load_instances, save_instances, save_solutions
+
+__all__ = ["main", "solve_instances"]
+
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "train": ("sb3_r2.r2zero.cli", "train an R2Zero model (Algorithm 1)"),
+    "benchmark": ("sb3_r2.benchmark", "run every method on test sets and write tables and figures"),
+    "demo": ("sb3_r2.demo", "train and compare on a small 10-item instance set (the README's first command)"),
+}
+
+
+class CliError(Exception):
+    """An error reported as one line on stderr, exit status 2."""
+
+
+def _positive_int(text: str) -> int:
+    v = int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def add_solve_options(p: argparse.ArgumentParser) -> None:
+    """Flags of :class:`~sb3_r2.baselines.SolveOptions` (shared by ``solve`` and ``benchmark``)."""
+    p.add_argument("--time-limit", type=float, default=None, help="seconds per instance (solvers, portfolios)")
+    p.add_argument("--workers", type=_positive_int, default=None, help="CPU workers for CP-SAT (default: all cores)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    p.add_argument("--simulations", type=_positive_int, default=300, help="MCTS simulations per move (default: 300)")
+    p.add_argument("--model", default=None, help="R2Zero model file (default: the shipped model for the env)")
+    p.add_argument("--starts", type=_positive_int, default=1, help="starts of multi-start heuristics (default: 1)")
+    p.add_argument("--beam", type=_positive_int, default=1, help="beam width of the ep heuristic (default: 1)")
+    p.add_argument("--no-support", dest="support", action="store_false", help="drop the centre-of-gravity constraint")
+
+
+def options_from_args(args: argparse.Namespace) -> SolveOptions:
+    return SolveOptions(
+        time_limit=args.time_limit,
+        workers=args.workers,
+        seed=args.seed,
+        simulations=args.simulations,
+        model=args.model,
+        starts=args.starts,
+        beam=args.beam,
+        support=args.support,
+    )
+
+
+def solve_instances(instances: InstanceSet, method: str, opts: SolveOptions, *, progress: bool = False) -> list[Solution]:
+    """Run ``method`` on every instance; every packing is checked for feasibility before it is returned.
+
+    :raises RuntimeError: if a method returns an infeasible packing (a bug: never written to a file).
+    """
+    solve = get_method(method)
+    out: list[Solution] = []
+    it = zip(instances.ids, instances.items)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, total=len(instances), desc=method, unit="inst", file=sys.stderr)
+    for iid, items in it:
+        t0 = time.perf_counter()
+        res = solve(np.asarray(items), instances.dim, opts)
+        seconds = time.perf_counter() - t0
+        errors = check_packing(items, res.positions, res.sizes, support=opts.support)
+        if errors:
+            raise RuntimeError(f"method {method!r} produced an infeasible packing for instance {iid!r}: {errors[0]}")
+        reward = packing_reward(items, res.positions, res.sizes)
+        out.append(Solution(iid, np.asarray(res.positions), np.asarray(res.sizes), reward, seconds, dict(res.extra)))
+    return out
+
+
+def _cmd_generate(args: argparse.Namespace) -> int:
+    if not 1 <= args.n_items <= args.side**args.dim:
+        raise CliError(f"--n-items must be in [1, side**dim = {args.side**args.dim}], got {args.n_items}")
+    rng = np.random.default_rng(args.seed)
+    items = [generate(args.dim, args.n_items, args.side, rng) for _ in range(args.count)]
+    save_instances(
+        args.out, InstanceSet(args.dim, items, [f"{args.dim}d-{args.n_items}-s{args.seed}-{k}" for k in range(args.count)])
+    )
+    print(f"wrote {args.count} instances to {args.out}")
+    return 0
+
+
+def _cmd_solve(args: argparse.Namespace) -> int:
+    instances = load_instances(args.instances)
+    opts = options_from_args(args)
+    sols = solve_instances(instances, args.method, opts, progress=not args.quiet and len(instances) > 1)
+    save_solutions(args.out, instances.dim, args.method, sols)
+    rewards = np.array([s.reward for s in sols])
+    secs = np.array([s.seconds for s in sols])
+    print(
+        f"{args.method}: mean reward {rewards.mean():.4f} (± {rewards.std():.4f}), "
+        f"optimal {np.mean(rewards >= 1 - 1e-9):.0%}, {secs.mean():.3f} s per instance; wrote {args.out}"
+    )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sb3-r2", description=__doc__.splitlines()[0])
+    from sb3_r2 import __version__
+
+    parser.add_argument("--version", action="version", version=f"sb3-r2 {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    g = sub.add_parser(
+        "generate", help="generate instances (appendix A)", description="Generate an instances file (appendix A)."
+    )
+    g.add_argument("--dim", type=int, choices=(2, 3), required=True)
+    g.add_argument("--n-items", type=_positive_int, required=True)
+    g.add_argument("--side", type=_positive_int, default=10, help="side of the square/cube cut into items (default: 10)")
+    g.add_argument("--count", type=_positive_int, default=100, help="number of instances (default: 100)")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--out", required=True, help="instances file to write")
+    g.set_defaults(func=_cmd_generate)
+
+    s = sub.add_parser("solve", help="solve an instances file", description="Solve every instance of a file with one method.")
+    s.add_argument("--method", required=True, choices=sorted(METHODS))
+    s.add_argument("--instances", required=True, help="instances file")
+    s.add_argument("--out", required=True, help="solutions file to write")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_solve_options(s)
+    s.set_defaults(func=_cmd_solve)
+
+    for name, (module, help_text) in SUBCOMMANDS.items():
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as e:
+            if e.name and (e.name == module or module.startswith(e.name + ".")):
+                continue  # that part of the package is not built yet
+            raise
+        p = sub.add_parser(name, help=help_text, description=(mod.__doc__ or help_text).strip().splitlines()[0])
+        mod.add_arguments(p)
+        p.set_defaults(func=mod.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (InstanceFileError, MissingDependencyError, CliError, FileNotFoundError) as e:
+        print(f"sb3-r2 {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"sb3-r2 {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    raise SystemExit(main())
