@@ -19,7 +19,27 @@ from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import bin_cost, candidate_placements, from_internal, ideal_cost, orientations, to_internal
 from sb3_r2.envs.instances import InstanceSet, load_instances, parse_items
 
-__all__ = ["BinPack2DEnv", "BinPack3DEnv", "BinPackEnv", "BinPackState", "default_max_candidates"]
+__all__ = ["BinPack2DEnv", "BinPack3DEnv", "BinPackEnv", "BinPackState", "MaskedDiscrete", "default_max_candidates"]
+
+
+class MaskedDiscrete(spaces.Discrete):
+    """``Discrete(K)`` whose :meth:`sample` draws a *legal* action of the env's current state.
+
+    ``sample()`` without a mask uses the env's :meth:`BinPackEnv.action_masks`, so generic tools that play
+    ``env.action_space.sample()`` (gymnasium's and SB3's ``check_env``, random agents) never hit the
+    ``ValueError`` that an illegal action raises. An explicit ``mask`` works as in gymnasium.
+    """
+
+    def __init__(self, n: int, mask_fn, seed: int | None = None) -> None:
+        super().__init__(n, seed=seed)
+        self._mask_fn = mask_fn
+
+    def sample(self, mask: np.ndarray | None = None, probability: np.ndarray | None = None) -> np.int64:
+        if mask is None and probability is None:
+            legal = self._mask_fn()
+            if legal.any():
+                mask = legal.astype(np.int8)
+        return super().sample(mask=mask, probability=probability)
 
 
 def default_max_candidates(dim: int, n_items: int) -> int:
@@ -130,7 +150,7 @@ class BinPackEnv(gym.Env):
                 "action_mask": spaces.Box(0, 1, (k,), np.bool_),
             }
         )
-        self.action_space = spaces.Discrete(k)
+        self.action_space = MaskedDiscrete(k, self.action_masks)
         self._next_instance = 0
         self._s: BinPackState | None = None
 

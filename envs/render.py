@@ -89,12 +89,12 @@ def render_rgb(pos: np.ndarray, size: np.ndarray, ids: np.ndarray, *, cell: int 
             img[y0:y1, [x0, x1 - 1]] = 40
             img[[y0, y1 - 1], x0:x1] = 40
         return img
-    # isometric projection: u = (x - y) cos30, v = (x + y) sin30 + z (v up)
+    # isometric projection in pixel coordinates (row grows downwards): u = (x - y) cos30, v = (x + y) sin30 - z
     c30, s30 = np.cos(np.pi / 6) * cell, np.sin(np.pi / 6) * cell
 
     def proj(p: np.ndarray) -> np.ndarray:
         p = np.asarray(p, float)
-        return np.stack([(p[..., 0] - p[..., 1]) * c30, -((p[..., 0] + p[..., 1]) * s30 + p[..., 2] * cell)], -1)
+        return np.stack([(p[..., 0] - p[..., 1]) * c30, (p[..., 0] + p[..., 1]) * s30 - p[..., 2] * cell], -1)
 
     corners = np.array([[x, y, z] for x in (0, ext[0]) for y in (0, ext[1]) for z in (0, ext[2])])
     pc = proj(corners)

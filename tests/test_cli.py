@@ -1,0 +1,74 @@
+"""The ``sb3-r2`` command line: generate and solve (lego, random)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sb3_r2.cli import main
+from sb3_r2.envs import check_packing, load_instances, load_solutions, packing_reward
+
+
+@pytest.fixture
+def instances_file(tmp_path):
+    path = tmp_path / "inst.json"
+    assert main(["generate", "--dim", "2", "--n-items", "6", "--count", "4", "--seed", "3", "--out", str(path)]) == 0
+    return path
+
+
+def test_generate_is_seeded(tmp_path, instances_file):
+    other = tmp_path / "again.json"
+    main(["generate", "--dim", "2", "--n-items", "6", "--count", "4", "--seed", "3", "--out", str(other)])
+    assert json.loads(other.read_text()) == json.loads(instances_file.read_text())
+    assert len(load_instances(other)) == 4
+
+
+@pytest.mark.parametrize("method", ["lego", "random"])
+def test_solve_writes_feasible_solutions(tmp_path, instances_file, method, capsys):
+    out = tmp_path / "sol.json"
+    assert main(["solve", "--method", method, "--instances", str(instances_file), "--out", str(out), "--quiet"]) == 0
+    assert "mean reward" in capsys.readouterr().out
+    inst = load_instances(instances_file)
+    dim, solver, sols = load_solutions(out)
+    assert (dim, solver) == (2, method) and [s.id for s in sols] == inst.ids
+    for items, s in zip(inst.items, sols):
+        assert check_packing(items, s.positions, s.sizes) == []
+        assert s.reward == pytest.approx(packing_reward(items, s.positions, s.sizes))
+        assert s.seconds >= 0
+
+
+def test_bad_input_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "sb3-r2/instances@1", "dim": 2, "instances": [{"id": "z", "items": [[1, -1]]}]}')
+    assert main(["solve", "--method", "lego", "--instances", str(bad), "--out", str(tmp_path / "o.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "instance 'z'" in err and "non-positive" in err and "Traceback" not in err
+
+
+def test_generate_rejects_too_many_items(tmp_path, capsys):
+    assert main(["generate", "--dim", "2", "--n-items", "101", "--side", "10", "--out", str(tmp_path / "x.json")]) == 2
+    assert "--n-items" in capsys.readouterr().err
+
+
+def test_python_dash_m(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "sb3_r2", "--help"], capture_output=True, text=True, check=True)
+    assert "generate" in out.stdout and "solve" in out.stdout
+
+
+def test_lego_matches_the_papers_reading():
+    """Mean Lego reward on generated sets; the reference reading gave about 0.85 (2D-10) and 0.78 (3D-10)."""
+    from sb3_r2.baselines import SolveOptions, get_method
+    from sb3_r2.envs import generate
+
+    lego = get_method("lego")
+    for dim, lo, hi in ((2, 0.82, 0.89), (3, 0.72, 0.81)):
+        rewards = []
+        for seed in range(60):
+            items = generate(dim, 10, 10, seed)
+            r = lego(items, dim, SolveOptions())
+            rewards.append(packing_reward(items, r.positions, r.sizes))
+        assert lo < np.mean(rewards) < hi

@@ -1,0 +1,121 @@
+"""Instance generator (appendix A) and the instance/solution file formats."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sb3_r2.envs import (
+    InstanceFileError,
+    InstanceSet,
+    Solution,
+    check_packing,
+    generate,
+    load_instances,
+    load_solutions,
+    packing_reward,
+    save_instances,
+    save_solutions,
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(dim=st.sampled_from([2, 3]), side=st.integers(2, 30), n=st.integers(1, 60), seed=st.integers(0, 2**32 - 1))
+def test_generator_cuts_the_square_exactly(dim, side, n, seed):
+    n = min(n, side**dim)
+    items, pos, sizes = generate(dim, n, side, seed, return_solution=True)
+    assert items.shape == (n, dim) and items.dtype == np.int64
+    assert (items >= 1).all()
+    assert int(np.prod(items, axis=1).sum()) == side**dim
+    assert check_packing(items, pos, sizes) == []
+    assert ((pos + sizes) <= side).all()
+    assert packing_reward(items, pos, sizes) == 1.0
+
+
+def test_generator_is_seeded_and_prefers_central_cuts():
+    a = generate(3, 10, 10, 5)
+    np.testing.assert_array_equal(a, generate(3, 10, 10, 5))
+    assert not np.array_equal(a, generate(3, 10, 10, 6))
+    # one cut of a 10-square at p has weight min(p, 10 - p): the smaller piece's width m is 4 with
+    # probability 8/25 and 1 with probability 2/25 (uniform cuts would give both 2/9)
+    first = [int(generate(2, 2, 10, s).min()) for s in range(400)]
+    counts = np.bincount(first, minlength=10)
+    assert counts[4] > 2.5 * counts[1] and counts[5] > 1.5 * counts[1]
+
+
+@pytest.mark.parametrize("bad", [dict(dim=1), dict(n_items=0), dict(n_items=101, dim=2), dict(side=0)])
+def test_generator_bad_arguments(bad):
+    kw = dict(dim=2, n_items=5, side=10)
+    kw.update(bad)
+    with pytest.raises(ValueError):
+        generate(**kw)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_instances_round_trip(tmp_path, dim):
+    inst = InstanceSet(dim, [generate(dim, k, 10, k) for k in (3, 5, 7)], ids=["a", "b", "c"])
+    path = tmp_path / "x.json"
+    save_instances(path, inst)
+    data = json.loads(path.read_text())
+    assert data["format"] == "sb3-r2/instances@1" and data["dim"] == dim
+    assert data["instances"][0]["id"] == "a" and len(data["instances"][0]["items"][0]) == dim
+    back = load_instances(path)
+    assert back.ids == inst.ids
+    for x, y in zip(back.items, inst.items):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_solutions_round_trip(tmp_path):
+    items, pos, sizes = generate(2, 6, 10, 1, return_solution=True)
+    sol = Solution("s0", pos, sizes, 1.0, 0.5, {"optimal": True})
+    path = tmp_path / "s.json"
+    save_solutions(path, 2, "lego", [sol])
+    data = json.loads(path.read_text())
+    assert data["format"] == "sb3-r2/solutions@1" and data["solver"] == "lego"
+    p0 = data["solutions"][0]["placements"][0]
+    assert set(p0) == {"item", "position", "size"}
+    dim, solver, sols = load_solutions(path)
+    assert (dim, solver) == (2, "lego")
+    np.testing.assert_array_equal(sols[0].positions, pos)
+    np.testing.assert_array_equal(sols[0].sizes, sizes)
+    assert sols[0].reward == 1.0 and sols[0].extra == {"optimal": True}
+
+
+def _write(tmp_path, obj) -> str:
+    p = tmp_path / "bad.json"
+    p.write_text(obj if isinstance(obj, str) else json.dumps(obj))
+    return str(p)
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("{not json", "not valid JSON"),
+        ([1, 2], "JSON object"),
+        ({"format": "other", "dim": 2, "instances": []}, "format tag"),
+        ({"format": "sb3-r2/instances@1", "dim": 4, "instances": []}, "dim"),
+        ({"format": "sb3-r2/instances@1", "dim": 2, "instances": []}, "non-empty"),
+        ({"format": "sb3-r2/instances@1", "dim": 2, "instances": [{"id": "q", "items": []}]}, "instance 'q'.*empty"),
+        ({"format": "sb3-r2/instances@1", "dim": 2, "instances": [{"id": "q", "items": [[1, 2, 3]]}]}, "list of 2"),
+        ({"format": "sb3-r2/instances@1", "dim": 2, "instances": [{"id": "q", "items": [[1, 2.5]]}]}, "non-integer"),
+        ({"format": "sb3-r2/instances@1", "dim": 2, "instances": [{"id": "q", "items": [[1, "2"]]}]}, "non-integer"),
+        ({"format": "sb3-r2/instances@1", "dim": 2, "instances": [{"id": "q", "items": [[0, 2]]}]}, "non-positive"),
+        ({"format": "sb3-r2/instances@1", "dim": 2, "instances": [{"id": "q", "items": [[1, 1]]}, {"id": "q", "items": [[1, 1]]}]},
+         "unique"),
+    ],
+)
+def test_malformed_instance_files_give_one_clear_error(tmp_path, content, message):
+    path = _write(tmp_path, content)
+    with pytest.raises(InstanceFileError, match=message) as e:
+        load_instances(path)
+    text = str(e.value)
+    assert text.startswith(path) and "\n" not in text
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(InstanceFileError, match="cannot read"):
+        load_instances(tmp_path / "nope.json")
