@@ -1,0 +1,247 @@
+"""Reproduce the paper's comparison (sec. 5.2, fig. 4-5, appendix B) on this machine.
+
+``sb3-r2 benchmark --out DIR`` runs every method on generated test sets (default: 100 instances each of 2D
+and 3D at 10, 20, 30 and 50 items) and writes, under ``DIR``:
+
+- ``instances/{d}d_{n}.json`` and ``solutions/{d}d_{n}_{method}.json`` (the usual file formats);
+- ``results.csv``: one row per (dim, items, method, instance) with reward, seconds and flags;
+- ``results.md``: mean (± std) reward, optimality % and mean seconds per instance;
+- ``boxplot_{d}d.png`` (like fig. 5) and ``packings_{d}d.png`` (Lego vs R2, like fig. 4) when matplotlib is
+  installed.
+
+A finished cell (one solutions file) is never recomputed, so an interrupted run resumes where it stopped.
+``--quick`` runs a small version in minutes. A method that found no feasible packing in time (CP-SAT with
+``extra["feasible"] = False``) scores 0, as in the paper. ``--time-limit match-r2`` gives the time-limited
+methods (CP-SAT, rectpack, ep-cpsat, r2-cpsat) the mean time per instance R2 used on the same cell, so they
+compare at equal wall-clock time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from sb3_r2.baselines import METHODS, SolveOptions
+from sb3_r2.envs.generator import generate
+from sb3_r2.envs.instances import InstanceSet, load_instances, load_solutions, save_instances, save_solutions
+
+__all__ = ["add_arguments", "run", "run_benchmark"]
+
+DEFAULT_METHODS = ["random", "lego", "ep", "rectpack", "mcts", "r2-net", "r2", "cpsat", "ep-cpsat", "r2-cpsat"]
+TIME_LIMITED = {"cpsat", "ep-cpsat", "r2-cpsat", "rectpack"}
+TWO_D_ONLY = {"rectpack"}
+QUICK = dict(dims=[2, 3], sizes=[10], count=5, simulations=32, time_limit="2")
+
+
+def _cell_seed(seed: int, dim: int, n: int) -> int:
+    return seed * 1_000_003 + dim * 1_000 + n
+
+
+def test_set(out: str, dim: int, n: int, count: int, seed: int) -> InstanceSet:
+    """The cell's instances, generated once and then read back (so reruns use the same set)."""
+    path = os.path.join(out, "instances", f"{dim}d_{n}.json")
+    if os.path.exists(path):
+        inst = load_instances(path)
+        if len(inst) == count:
+            return inst
+    rng = np.random.default_rng(_cell_seed(seed, dim, n))
+    side = 10
+    inst = InstanceSet(dim, [generate(dim, n, side, rng) for _ in range(count)], [f"{dim}d-{n}-{k}" for k in range(count)])
+    save_instances(path, inst)
+    return inst
+
+
+def score(solution) -> float:
+    """The paper's scoring: a solver without a feasible packing in time gets 0."""
+    return 0.0 if solution.extra.get("feasible", True) is False else float(solution.reward)
+
+
+def run_benchmark(
+    out: str,
+    *,
+    dims: list[int],
+    sizes: list[int],
+    count: int,
+    methods: list[str],
+    opts: SolveOptions,
+    time_limit: str | None,
+    seed: int = 0,
+    progress: bool = True,
+) -> list[dict]:
+    """Run (or resume) every cell and return the per-instance rows."""
+    from sb3_r2.cli import solve_instances
+
+    rows: list[dict] = []
+    for dim in dims:
+        for n in sizes:
+            inst = test_set(out, dim, n, count, seed)
+            r2_seconds = None
+            for method in methods:
+                if dim == 3 and method in TWO_D_ONLY:
+                    continue
+                path = os.path.join(out, "solutions", f"{dim}d_{n}_{method}.json")
+                if not os.path.exists(path):
+                    cell_opts = opts
+                    if method in TIME_LIMITED and time_limit is not None:
+                        if time_limit == "match-r2":
+                            limit = r2_seconds if r2_seconds is not None else 10.0
+                        else:
+                            limit = float(time_limit)
+                        cell_opts = replace(opts, time_limit=max(float(limit), 0.1))
+                    t0 = time.perf_counter()
+                    sols = solve_instances(inst, method, cell_opts, progress=progress)
+                    save_solutions(path, dim, method, sols)
+                    if progress:
+                        print(f"{dim}D-{n} {method}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+                _, _, sols = load_solutions(path)
+                if method == "r2":
+                    r2_seconds = float(np.mean([s.seconds for s in sols]))
+                for s in sols:
+                    rows.append(
+                        {
+                            "dim": dim,
+                            "n_items": n,
+                            "method": method,
+                            "instance": s.id,
+                            "reward": score(s),
+                            "seconds": s.seconds,
+                            "optimal_proved": bool(s.extra.get("optimal", False)),
+                        }
+                    )
+    return rows
+
+
+def write_tables(out: str, rows: list[dict]) -> str:
+    with open(os.path.join(out, "results.csv"), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    cells: dict[tuple, list[dict]] = {}
+    for r in rows:
+        cells.setdefault((r["dim"], r["n_items"], r["method"]), []).append(r)
+    lines = ["| dim | items | method | mean reward (± std) | optimal % | seconds / instance |", "|---|---|---|---|---|---|"]
+    for (dim, n, method), rs in cells.items():
+        rew = np.array([r["reward"] for r in rs])
+        sec = np.array([r["seconds"] for r in rs])
+        lines.append(
+            f"| {dim}D | {n} | {method} | {rew.mean():.3f} (± {rew.std():.3f}) | {100 * np.mean(rew >= 1 - 1e-9):.0f} "
+            f"| {sec.mean():.2f} |"
+        )
+    table = "\n".join(lines) + "\n"
+    with open(os.path.join(out, "results.md"), "w") as f:
+        f.write(table)
+    return table
+
+
+def write_figures(out: str, rows: list[dict], sizes: list[int], methods: list[str]) -> list[str]:
+    """Box plots per dim (fig. 5) and Lego-vs-R2 packing pictures (fig. 4); needs matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ModuleNotFoundError:
+        print("matplotlib is not installed: no figures (pip install 'sb3-r2[plot]')", file=sys.stderr)
+        return []
+    written = []
+    for dim in sorted({r["dim"] for r in rows}):
+        ms = [m for m in methods if any(r["method"] == m and r["dim"] == dim for r in rows)]
+        fig, ax = plt.subplots(figsize=(2 + 1.6 * len(sizes) * max(len(ms), 1) / 4, 4))
+        width = 0.8 / max(len(ms), 1)
+        for k, m in enumerate(ms):
+            data = [[r["reward"] for r in rows if r["dim"] == dim and r["n_items"] == n and r["method"] == m] for n in sizes]
+            pos = [i + (k - (len(ms) - 1) / 2) * width for i in range(len(sizes))]
+            bp = ax.boxplot(data, positions=pos, widths=width * 0.9, patch_artist=True, showfliers=False)
+            colour = plt.cm.tab10(k % 10)
+            for b in bp["boxes"]:
+                b.set_facecolor(colour)
+            ax.plot([], [], color=colour, lw=6, label=m)
+        ax.set_xticks(range(len(sizes)), [str(n) for n in sizes])
+        ax.set_xlabel("items")
+        ax.set_ylabel("reward C*/C")
+        ax.set_title(f"{dim}D bin packing")
+        ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        path = os.path.join(out, f"boxplot_{dim}d.png")
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        written.append(path)
+        pics = _packing_pictures(out, dim, sizes[0], ["lego", "r2"])
+        if pics:
+            fig, axes = plt.subplots(1, len(pics), figsize=(4 * len(pics), 4))
+            for ax, (name, img, reward) in zip(np.atleast_1d(axes), pics):
+                ax.imshow(img)
+                ax.set_title(f"{name}: {reward:.3f}")
+                ax.axis("off")
+            fig.tight_layout()
+            path = os.path.join(out, f"packings_{dim}d.png")
+            fig.savefig(path, dpi=120)
+            plt.close(fig)
+            written.append(path)
+    return written
+
+
+def _packing_pictures(out: str, dim: int, n: int, methods: list[str]):
+    from sb3_r2.envs.render import render_rgb
+
+    pics = []
+    for m in methods:
+        path = os.path.join(out, "solutions", f"{dim}d_{n}_{m}.json")
+        if os.path.exists(path):
+            _, _, sols = load_solutions(path)
+            s = sols[0]
+            pics.append((m, render_rgb(s.positions, s.sizes, np.arange(len(s.positions))), s.reward))
+    return pics
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from sb3_r2.cli import add_solve_options
+
+    p.add_argument("--out", default="benchmark-results", help="output folder (default: benchmark-results)")
+    p.add_argument("--quick", action="store_true", help="small version: 5 instances of 2D/3D-10, 32 simulations, 2 s limits")
+    p.add_argument("--dims", type=int, nargs="+", choices=(2, 3), default=[2, 3])
+    p.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 30, 50])
+    p.add_argument("--count", type=int, default=100, help="instances per cell (default: 100)")
+    p.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=sorted(METHODS), metavar="METHOD")
+    add_solve_options(p)
+    p.set_defaults(time_limit="match-r2")
+    p.add_argument("--no-figures", action="store_true")
+    # --time-limit accepts seconds or "match-r2" here
+    for action in p._actions:
+        if action.dest == "time_limit":
+            action.type = str
+            action.help = 'seconds per instance for time-limited methods, or "match-r2" (default): R2\'s mean time'
+
+
+def run(args: argparse.Namespace) -> int:
+    from sb3_r2.cli import options_from_args
+
+    if args.quick:
+        for k, v in QUICK.items():
+            if k == "time_limit" and args.time_limit != "match-r2":
+                continue
+            setattr(args, k, v)
+    opts = options_from_args(args)
+    opts = replace(opts, time_limit=None)
+    os.makedirs(args.out, exist_ok=True)
+    rows = run_benchmark(
+        args.out,
+        dims=args.dims,
+        sizes=args.sizes,
+        count=args.count,
+        methods=args.methods,
+        opts=opts,
+        time_limit=args.time_limit,
+        seed=args.seed,
+    )
+    print(write_tables(args.out, rows))
+    if not args.no_figures:
+        for path in write_figures(args.out, rows, args.sizes, args.methods):
+            print(f"wrote {path}")
+    return 0
