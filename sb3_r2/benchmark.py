@@ -210,7 +210,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--count", type=int, default=100, help="instances per cell (default: 100)")
     p.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=sorted(METHODS), metavar="METHOD")
     add_solve_options(p)
-    p.set_defaults(time_limit="match-r2")
+    # multi-start and beam for ep/ep-cpsat: the setting that reaches the strong figures in docs/results.md
+    p.set_defaults(time_limit="match-r2", starts=16, beam=16)
     p.add_argument("--no-figures", action="store_true")
     # --time-limit accepts seconds or "match-r2" here
     for action in p._actions:

@@ -160,7 +160,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (InstanceFileError, MissingDependencyError, CliError, FileNotFoundError) as e:
+    except (InstanceFileError, MissingDependencyError, CliError, FileNotFoundError, ValueError) as e:
         print(f"sb3-r2 {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

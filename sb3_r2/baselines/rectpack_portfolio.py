@@ -25,7 +25,6 @@ when ``opts.time_limit`` (default 2 s) runs out.
 from __future__ import annotations
 
 import itertools
-import math
 import time
 
 import numpy as np
