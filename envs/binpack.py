@@ -145,7 +145,9 @@ class BinPackEnv(gym.Env):
         k, n = self.max_candidates, self.n_items
         self.observation_space = spaces.Dict(
             {
-                "items": spaces.Box(0.0, np.inf, (n, self.item_features), np.float32),
+                # not "items": SB3's CombinedExtractor keeps one module per key in an nn.ModuleDict, whose
+                # .items() method that key would shadow, so "MultiInputPolicy" would fail to build
+                "item_features": spaces.Box(0.0, np.inf, (n, self.item_features), np.float32),
                 "actions": spaces.Box(0.0, np.inf, (k, self.action_features), np.float32),
                 "action_mask": spaces.Box(0, 1, (k,), np.bool_),
             }
@@ -278,7 +280,7 @@ class BinPackEnv(gym.Env):
             actions[:m, 3 * d + 1] = vol_after / np.prod(ext, axis=1)
             actions[:m, 3 * d + 2] = (s.t + 1) / n
             actions[:m, 3 * d + 3] = inst.volumes[inst.o_item[s.cand_row]] / inst.total_volume
-        return {"items": items, "actions": actions, "action_mask": self.action_masks()}
+        return {"item_features": items, "actions": actions, "action_mask": self.action_masks()}
 
     def _check_action(self, action: Any) -> int:
         s = self._s

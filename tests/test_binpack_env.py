@@ -55,8 +55,10 @@ def test_random_play_is_always_feasible(dim, n_items, side, seed, support):
 
 
 @settings(max_examples=25, deadline=None)
-@given(items=st.lists(st.tuples(st.integers(1, 6), st.integers(1, 6), st.integers(1, 6)), min_size=1, max_size=12),
-       seed=st.integers(0, 1000))
+@given(
+    items=st.lists(st.tuples(st.integers(1, 6), st.integers(1, 6), st.integers(1, 6)), min_size=1, max_size=12),
+    seed=st.integers(0, 1000),
+)
 def test_arbitrary_item_lists_are_packed_feasibly(items, seed):
     env = BinPackEnv(dim=3, n_items=12)
     reward, _, steps = play_random(env, np.random.default_rng(seed), options={"items": items})
@@ -203,7 +205,9 @@ def test_instances_are_cycled(tmp_path):
         BinPackEnv(dim=3, instances=inst)
 
 
-@pytest.mark.parametrize("bad", [dict(dim=4), dict(n_items=0), dict(n_items=2000), dict(max_candidates=0), dict(render_mode="x")])
+@pytest.mark.parametrize(
+    "bad", [dict(dim=4), dict(n_items=0), dict(n_items=2000), dict(max_candidates=0), dict(render_mode="x")]
+)
 def test_bad_arguments(bad):
     kwargs = dict(dim=3, n_items=10)
     kwargs.update(bad)
@@ -236,3 +240,14 @@ def test_sample_draws_legal_actions():
         a = env.action_space.sample()
         assert env.action_masks()[a]
         env.step(a)
+
+
+def test_maskable_ppo_multi_input_policy_runs_unchanged():
+    from sb3_contrib import MaskablePPO
+
+    env = gym.make("BinPack2D-v0", n_items=5)
+    model = MaskablePPO("MultiInputPolicy", env, n_steps=32, batch_size=16, n_epochs=1, seed=0)
+    model.learn(64)
+    obs, _ = env.reset(seed=1)
+    action, _ = model.predict(obs, action_masks=env.unwrapped.action_masks(), deterministic=True)
+    assert env.unwrapped.action_masks()[int(action)]

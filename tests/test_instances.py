@@ -104,8 +104,14 @@ def _write(tmp_path, obj) -> str:
         ({"format": "sb3-r2/instances@1", "dim": 2, "instances": [{"id": "q", "items": [[1, 2.5]]}]}, "non-integer"),
         ({"format": "sb3-r2/instances@1", "dim": 2, "instances": [{"id": "q", "items": [[1, "2"]]}]}, "non-integer"),
         ({"format": "sb3-r2/instances@1", "dim": 2, "instances": [{"id": "q", "items": [[0, 2]]}]}, "non-positive"),
-        ({"format": "sb3-r2/instances@1", "dim": 2, "instances": [{"id": "q", "items": [[1, 1]]}, {"id": "q", "items": [[1, 1]]}]},
-         "unique"),
+        (
+            {
+                "format": "sb3-r2/instances@1",
+                "dim": 2,
+                "instances": [{"id": "q", "items": [[1, 1]]}, {"id": "q", "items": [[1, 1]]}],
+            },
+            "unique",
+        ),
     ],
 )
 def test_malformed_instance_files_give_one_clear_error(tmp_path, content, message):

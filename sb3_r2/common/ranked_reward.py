@@ -32,8 +32,10 @@ MDP return and not the ranked ``+-1``::
     env = RankedRewardWrapper(Monitor(gym.make("sb3_r2:BinPack2D-v0")), max_reward=1.0)
     venv = VecRankedReward(VecMonitor(DummyVecEnv([...])), max_reward=1.0)  # one buffer for all envs
 
-``make_vec_env(env_id, wrapper_class=RankedRewardWrapper)`` already gives that order (``Monitor`` first),
-but with one buffer per sub-env; :class:`VecRankedReward` keeps one buffer for the agent, as in the paper.
+Without a ``Monitor`` inside, SB3 algorithms add one *outside* and log the mean ranked reward instead.
+``make_vec_env(env_id, wrapper_class=RankedRewardWrapper)`` already gives the right order (``Monitor``
+first), but with one buffer per sub-env; :class:`VecRankedReward` keeps one buffer for the agent, as in
+the paper.
 """
 
 from __future__ import annotations
