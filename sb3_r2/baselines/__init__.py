@@ -69,8 +69,8 @@ METHODS: dict[str, str] = {
     "mcts": "sb3_r2.r2zero.solve:solve_mcts",
     "r2": "sb3_r2.r2zero.solve:solve_r2",
     "r2-net": "sb3_r2.r2zero.solve:solve_r2_net",
-    "r2-cpsat": "sb3_r2.r2zero.solve:solve_r2_cpsat",
-    "supervised": "sb3_r2.r2zero.solve:solve_supervised",
+    "r2-cpsat": "sb3_r2.baselines.r2_cpsat:solve",
+    "supervised": "sb3_r2.baselines.supervised:solve",
 }
 
 
