@@ -26,6 +26,7 @@ __all__ = ["main", "solve_instances"]
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("sb3_r2.r2zero.cli", "train an R2Zero model (Algorithm 1)"),
     "benchmark": ("sb3_r2.benchmark", "run every method on test sets and write tables and figures"),
+    "ablation": ("sb3_r2.ablation", "the threshold ablation of sec. 5.1 (fig. 2-3) on 2D with 10 items"),
     "demo": ("sb3_r2.demo", "train and compare on a small 10-item instance set (the README's first command)"),
 }
 
