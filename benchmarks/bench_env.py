@@ -5,8 +5,7 @@
 
 For every (dim, n_items) it plays random legal episodes and reports steps/s, candidates per state
 (mean, max, and how often the pruning to ``max_candidates`` cut the set), then evaluates the network
-on the same observations: R2Zero's ``SetPolicy`` if it is importable, else a stand-in of the same size
-(shared 2x128 candidate MLP, mean+max pooling, per-candidate and value heads). ``env/net`` is env-step
+on the same observations with R2Zero's default ``SetPolicy`` (one torch thread, as in search). ``env/net`` is env-step
 time divided by the network's time per state, at batch 1 and per state in batches of 32 (what batched
 search sees). Target: at most 1, so that the environment is not the bottleneck of search.
 """
@@ -18,58 +17,20 @@ import time
 
 import numpy as np
 import torch as th
-from torch import nn
 
 from sb3_r2.envs import BinPackEnv
 
 
-class StandInSetNet(nn.Module):
-    """Same shape of work as SetPolicy's forward pass (used only if SetPolicy is not importable)."""
-
-    def __init__(self, n_features: int, hidden: int = 128) -> None:
-        super().__init__()
-        self.phi = nn.Sequential(nn.Linear(n_features, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
-        self.head = nn.Sequential(nn.Linear(3 * hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
-        self.value = nn.Sequential(nn.Linear(2 * hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1), nn.Tanh())
-
-    def forward(self, actions: th.Tensor, mask: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        m = int(mask.sum(1).max())
-        actions, mask = actions[:, :m], mask[:, :m]
-        h = self.phi(actions)
-        w = mask.unsqueeze(-1).float()
-        mean = (h * w).sum(1) / w.sum(1).clamp(min=1)
-        mx = h.masked_fill(~mask.unsqueeze(-1), -1e9).max(1).values
-        g = th.cat([mean, mx], -1)
-        logits = self.head(th.cat([h, g.unsqueeze(1).expand(-1, m, -1)], -1)).squeeze(-1)
-        return logits.masked_fill(~mask, -1e9), self.value(g).squeeze(-1)
-
-
 def make_net(env: BinPackEnv):
-    """``f(obs_batch) -> None`` evaluating the network on a list of observations."""
-    try:
-        from sb3_r2.r2zero.policies import SetPolicy  # noqa: F401
+    """``f(obs_batch)`` evaluating R2Zero's default SetPolicy (the MCTS leaf evaluator) on observations."""
+    from sb3_r2.r2zero import R2Zero
 
-        from sb3_r2.r2zero import R2Zero
+    policy = R2Zero("SetPolicy", env, device="cpu").policy
 
-        model = R2Zero("SetPolicy", env, device="cpu")
-        policy = model.policy
+    def run(batch):
+        policy.evaluate_numpy(np.stack([o["actions"] for o in batch]), np.stack([o["action_mask"] for o in batch]))
 
-        def run(batch):
-            obs = {k: th.as_tensor(np.stack([o[k] for o in batch])) for k in batch[0]}
-            with th.no_grad():
-                policy.evaluate_batch(obs) if hasattr(policy, "evaluate_batch") else policy.forward(obs)
-
-        return run, "SetPolicy"
-    except Exception:  # noqa: BLE001 - any failure means we time the stand-in
-        net = StandInSetNet(env.action_features).eval()
-
-        def run(batch):
-            a = th.as_tensor(np.stack([o["actions"] for o in batch]))
-            m = th.as_tensor(np.stack([o["action_mask"] for o in batch]))
-            with th.no_grad():
-                net(a, m)
-
-        return run, "stand-in"
+    return run, "SetPolicy"
 
 
 def bench(dim: int, n_items: int, episodes: int, seed: int) -> dict[str, float]:
@@ -126,7 +87,9 @@ def main() -> None:
     p.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 30, 50])
     p.add_argument("--episodes", type=int, default=30)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default: 1, as R2Zero's search uses)")
     args = p.parse_args()
+    th.set_num_threads(args.threads)
     cols = ["steps/s", "step ms", "cand mean", "cand max", "raw max", "pruned %", "K", "net ms (B=1)",
             "net ms/state (B=32)", "env/net B=1", "env/net B=32"]  # fmt: skip
     print(f"torch threads: {th.get_num_threads()}")

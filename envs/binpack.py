@@ -16,7 +16,15 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_r2.envs.generator import generate
-from sb3_r2.envs.geometry import bin_cost, candidate_placements, from_internal, ideal_cost, orientations, to_internal
+from sb3_r2.envs.geometry import (
+    bin_cost,
+    candidate_placements,
+    from_internal,
+    ideal_cost,
+    observation_features,
+    orientations,
+    to_internal,
+)
 from sb3_r2.envs.instances import InstanceSet, load_instances, parse_items
 
 __all__ = ["BinPack2DEnv", "BinPack3DEnv", "BinPackEnv", "BinPackState", "MaskedDiscrete", "default_max_candidates"]
@@ -56,6 +64,7 @@ class _Instance:
     """Per-episode constants, shared by reference between states (never mutated)."""
 
     items: np.ndarray  # (n, dim) as given
+    dims_sorted: np.ndarray  # (n, dim) float64, decreasing
     o_size: np.ndarray  # (R, 3) internal sizes of every distinct rotation of every item
     o_item: np.ndarray  # (R,)
     cls: np.ndarray  # (n,) shape class
@@ -171,6 +180,7 @@ class BinPackEnv(gym.Env):
         total = float(vol.sum())
         return _Instance(
             items=items,
+            dims_sorted=-np.sort(-items, axis=1).astype(np.float64),
             o_size=np.array(o_size, dtype=np.int64),
             o_item=np.array(o_item, dtype=np.int64),
             cls=cls,
@@ -259,27 +269,25 @@ class BinPackEnv(gym.Env):
         s = self._s
         assert s is not None
         inst = s.inst
-        d, n, k = self.dim, len(inst.items), self.max_candidates
-        inv = 1.0 / inst.scale
-        items = np.zeros((self.n_items, self.item_features), np.float32)
-        items[:n, :d] = -np.sort(-inst.items, axis=1) * inv
-        items[:n, d] = 1.0
-        items[:n, d + 1] = s.placed
-        items[:n, d + 2 : 2 * d + 2] = from_internal(s.pos, d) * inv
-        items[:n, 2 * d + 2 :] = from_internal(s.size, d) * inv
-        m = len(s.cand_row)
-        actions = np.zeros((k, self.action_features), np.float32)
-        if m:
-            csize = inst.o_size[s.cand_row]
-            vol_after = s.placed_volume + inst.volumes[inst.o_item[s.cand_row]]
-            ext = s.cand_ext[:, self._axes].astype(np.float64)
-            actions[:m, :d] = from_internal(csize, d) * inv
-            actions[:m, d : 2 * d] = from_internal(s.cand_pos, d) * inv
-            actions[:m, 2 * d : 3 * d] = ext * inv
-            actions[:m, 3 * d] = ideal_cost(1.0, d) * vol_after ** ((d - 1) / d) / bin_cost(ext)
-            actions[:m, 3 * d + 1] = vol_after / np.prod(ext, axis=1)
-            actions[:m, 3 * d + 2] = (s.t + 1) / n
-            actions[:m, 3 * d + 3] = inst.volumes[inst.o_item[s.cand_row]] / inst.total_volume
+        items, actions = observation_features(
+            inst.dims_sorted,
+            s.placed,
+            s.pos,
+            s.size,
+            s.cand_row,
+            s.cand_pos,
+            s.cand_ext,
+            inst.o_size,
+            inst.o_item,
+            inst.volumes,
+            placed_volume=s.placed_volume,
+            t=s.t,
+            total_volume=inst.total_volume,
+            scale=inst.scale,
+            dim=self.dim,
+            n_slots=self.n_items,
+            k_slots=self.max_candidates,
+        )
         return {"item_features": items, "actions": actions, "action_mask": self.action_masks()}
 
     def _check_action(self, action: Any) -> int:

@@ -35,6 +35,7 @@ __all__ = [
     "bin_cost",
     "candidate_placements",
     "check_packing",
+    "observation_features",
     "ideal_cost",
     "orientations",
     "packing_reward",
@@ -248,6 +249,114 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
                 out_pos[m, 2] = z
                 m += 1
     return out_row[:m], out_pos[:m]
+
+
+@nb.njit(cache=True, nogil=True)
+def _features_kernel(
+    dims_sorted,
+    placed,
+    pos,
+    size,
+    cand_row,
+    cand_pos,
+    cand_ext,
+    o_size,
+    o_item,
+    volumes,
+    placed_volume,
+    t,
+    total_volume,
+    scale,
+    dim,
+    n_slots,
+    k_slots,
+):  # pragma: no cover - compiled
+    n = dims_sorted.shape[0]
+    d = dim
+    inv = 1.0 / scale
+    ax = np.array([0, 2, 2]) if d == 2 else np.array([0, 1, 2])
+    items = np.zeros((n_slots, 3 * d + 2), np.float32)
+    for i in range(n):
+        for a in range(d):
+            items[i, a] = dims_sorted[i, a] * inv
+            items[i, d + 2 + a] = pos[i, ax[a]] * inv
+            items[i, 2 * d + 2 + a] = size[i, ax[a]] * inv
+        items[i, d] = 1.0
+        items[i, d + 1] = 1.0 if placed[i] else 0.0
+    m = cand_row.shape[0]
+    actions = np.zeros((k_slots, 3 * d + 4), np.float32)
+    c_unit = 2.0 if d == 2 else 3.0
+    for j in range(m):
+        r = cand_row[j]
+        v = volumes[o_item[r]]
+        vol_after = placed_volume + v
+        cost = 0.0
+        prod = 1.0
+        for a in range(d):
+            e = float(cand_ext[j, ax[a]])
+            actions[j, a] = o_size[r, ax[a]] * inv
+            actions[j, d + a] = cand_pos[j, ax[a]] * inv
+            actions[j, 2 * d + a] = e * inv
+            prod *= e
+        if d == 2:
+            cost = float(cand_ext[j, 0] + cand_ext[j, 2])
+        else:
+            e0, e1, e2 = float(cand_ext[j, 0]), float(cand_ext[j, 1]), float(cand_ext[j, 2])
+            cost = e0 * e1 + e1 * e2 + e0 * e2
+        actions[j, 3 * d] = c_unit * vol_after ** ((d - 1) / d) / cost
+        actions[j, 3 * d + 1] = vol_after / prod
+        actions[j, 3 * d + 2] = (t + 1) / n
+        actions[j, 3 * d + 3] = v / total_volume
+    return items, actions
+
+
+def observation_features(
+    dims_sorted: np.ndarray,
+    placed: np.ndarray,
+    pos: np.ndarray,
+    size: np.ndarray,
+    cand_row: np.ndarray,
+    cand_pos: np.ndarray,
+    cand_ext: np.ndarray,
+    o_size: np.ndarray,
+    o_item: np.ndarray,
+    volumes: np.ndarray,
+    *,
+    placed_volume: float,
+    t: int,
+    total_volume: float,
+    scale: float,
+    dim: int,
+    n_slots: int,
+    k_slots: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-item and per-candidate features of a state (the env's observation; see ``BinPackEnv``).
+
+    Lengths are divided by ``scale``. Inputs are in internal 3D coordinates, outputs in ``dim`` axes.
+
+    :param dims_sorted: item dimensions sorted in decreasing order, shape ``(n, dim)``.
+    :param cand_row: orientation row per candidate, shape ``(M,)``; ``cand_pos``/``cand_ext`` ``(M, 3)``.
+    :return: ``items`` ``(n_slots, 3 dim + 2)`` and ``actions`` ``(k_slots, 3 dim + 4)``, float32, zero-padded.
+    """
+    return _features_kernel(
+        dims_sorted,
+        placed,
+        pos,
+        size,
+        cand_row,
+        cand_pos,
+        cand_ext,
+        o_size,
+        o_item,
+        volumes,
+        float(placed_volume),
+        int(t),
+        float(total_volume),
+        float(scale),
+        int(dim),
+        int(n_slots),
+        int(k_slots),
+    )
 
 
 def candidate_placements(

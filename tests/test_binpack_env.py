@@ -251,3 +251,37 @@ def test_maskable_ppo_multi_input_policy_runs_unchanged():
     obs, _ = env.reset(seed=1)
     action, _ = model.predict(obs, action_masks=env.unwrapped.action_masks(), deterministic=True)
     assert env.unwrapped.action_masks()[int(action)]
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_observation_features_match_their_definition(dim):
+    """The compiled feature kernel against a plain numpy reading of the README's feature list."""
+    from sb3_r2.envs.geometry import bin_cost, ideal_cost
+
+    env = BinPackEnv(dim=dim, n_items=9)
+    obs, _ = env.reset(seed=11)
+    for step in range(4):
+        s = env.get_state()
+        inst, n, m = s.inst, 9, len(s.cand_row)
+        scale = inst.total_volume ** (1 / dim)
+        ax = [0, 2] if dim == 2 else [0, 1, 2]
+        it = obs["item_features"]
+        np.testing.assert_allclose(it[:, :dim], -np.sort(-inst.items, axis=1) / scale, rtol=1e-6)
+        np.testing.assert_array_equal(it[:, dim], 1.0)
+        np.testing.assert_array_equal(it[:, dim + 1], s.placed)
+        np.testing.assert_allclose(it[:, dim + 2 : 2 * dim + 2], s.pos[:, ax] / scale, rtol=1e-6)
+        np.testing.assert_allclose(it[:, 2 * dim + 2 :], s.size[:, ax] / scale, rtol=1e-6)
+        a = obs["actions"]
+        cands = env.candidates()
+        ext = s.cand_ext[:, ax].astype(float)
+        vol = np.array([np.prod(c["size"]) for c in cands], float)
+        after = s.placed_volume + vol
+        np.testing.assert_allclose(a[:m, :dim], [np.array(c["size"]) / scale for c in cands], rtol=1e-6)
+        np.testing.assert_allclose(a[:m, dim : 2 * dim], [np.array(c["position"]) / scale for c in cands], rtol=1e-6)
+        np.testing.assert_allclose(a[:m, 2 * dim : 3 * dim], ext / scale, rtol=1e-6)
+        np.testing.assert_allclose(a[:m, 3 * dim], [ideal_cost(v, dim) for v in after] / bin_cost(ext), rtol=1e-5)
+        np.testing.assert_allclose(a[:m, 3 * dim + 1], after / np.prod(ext, axis=1), rtol=1e-6)
+        np.testing.assert_allclose(a[:m, 3 * dim + 2], (step + 1) / n, rtol=1e-6)
+        np.testing.assert_allclose(a[:m, 3 * dim + 3], vol / inst.total_volume, rtol=1e-6)
+        np.testing.assert_array_equal(a[m:], 0.0)
+        obs, *_ = env.step(step % m)

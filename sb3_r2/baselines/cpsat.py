@@ -17,9 +17,11 @@ for CP-SAT:
   bound computed here by enumeration (so an ideal packing is proved optimal the moment it is found);
 - bounds from a quick heuristic: the Lego packing's cost (or the hint's) bounds the objective and hence
   every extent;
-- symmetry breaking that keeps at least one optimal packing: identical items are ordered
-  lexicographically by position; a unique largest item has its centre in the lower half of the bin along
-  each horizontal axis (mirroring is support-preserving); in 3D ``L >= W`` (swapping the horizontal axes is).
+- symmetry breaking that keeps an optimal packing: the largest item has its centre in the lower half of
+  the bin along each horizontal axis (mirroring a packing horizontally keeps it supported); in 3D also
+  ``L >= W`` (so does swapping the horizontal axes). Ordering identical items by position is also valid
+  but was measured to hurt badly (2D, 50 items: optimal in ~8 s without it, no packing at all in 20 s
+  with it), as it fights the search and LNS, so it is left out.
 
 If CP-SAT finds no packing in time, the result is the hint when one was given (``extra["feasible"]``
 True, ``extra["source"] == "hint"``); otherwise it is the Lego heuristic's packing with
@@ -46,41 +48,56 @@ __all__ = ["DEFAULT_TIME_LIMIT", "cost_lower_bound", "solve", "solve_cpsat"]
 DEFAULT_TIME_LIMIT = 10.0
 
 
-def _extent_lower_bounds(items: np.ndarray) -> np.ndarray:
-    # every rotation spans at least the item's smallest side along each axis
-    lb = int(items.min(axis=1).max())
-    return np.full(items.shape[1], lb, dtype=np.int64)
+def _feasible_extents(items: np.ndarray, ub_cost: float | None = None) -> tuple[int, int, int]:
+    """Least cost, and least and greatest single extent, over integer bins that could hold the items.
 
-
-def cost_lower_bound(items: np.ndarray, ub_extent: int | None = None) -> int:
-    """Least bin cost over integer extents whose area/volume holds the items (an admissible bound).
-
-    :param items: item dimensions, shape ``(N, dim)``.
-    :param ub_extent: largest extent to enumerate (default: the sum of the items' longest sides).
-    :return: ``min W + H`` s.t. ``W H >= A`` (2D) or ``min LW + WH + LH`` s.t. ``L W H >= V`` (3D), every
-        extent at least the largest smallest side of an item.
+    A bin qualifies when each extent is at least the largest smallest side of an item, its area/volume
+    is at least the items' total, and (with ``ub_cost``) its cost is at most ``ub_cost``. The cost is
+    symmetric in the extents, so one range serves every axis.
     """
     items = np.asarray(items, dtype=np.int64)
     dim = items.shape[1]
     vol = int(np.prod(items, axis=1).sum())
-    lo = int(_extent_lower_bounds(items)[0])
-    hi = int(ub_extent if ub_extent is not None else items.max(axis=1).sum())
-    hi = max(hi, lo)
-    best = math.inf
+    lo = int(items.min(axis=1).max())
+    if ub_cost is None:
+        # a row of the items along one axis is a bin; nothing beyond it needs enumerating for the least cost
+        hi = max(lo, int(items.max(axis=1).sum()))
+    elif dim == 2:
+        hi = max(lo, int(ub_cost) - lo)
+    else:
+        hi = max(lo, (int(ub_cost) - lo * lo) // (2 * lo))
+    e = np.arange(lo, hi + 1, dtype=np.int64)
     if dim == 2:
-        for w in range(lo, hi + 1):
-            h = max(lo, -(-vol // w))
-            best = min(best, w + h)
-        return int(best)
-    for a in range(lo, hi + 1):
-        if 2 * a * lo + lo * lo >= best:  # the cost only grows with a from here
-            break
-        for b in range(lo, a + 1):  # the cost is symmetric, so a >= b suffices
-            if a * b + (a + b) * lo >= best:
-                break
-            c = max(lo, -(-vol // (a * b)))
-            best = min(best, a * b + b * c + a * c)
-    return int(best)
+        other = np.maximum(lo, -(-vol // e))
+        cost = e + other
+        ok = cost <= ub_cost if ub_cost is not None else np.ones_like(cost, dtype=bool)
+        if not ok.any():
+            return int(cost.min()), lo, lo
+        # the other extent may take any value from its least up to what the cost allows
+        top = int((ub_cost - e[ok]).max()) if ub_cost is not None else hi
+        return int(cost.min()), int(min(e[ok].min(), other[ok].min())), int(max(e[ok].max(), top))
+    a, b = np.meshgrid(e, e, indexing="ij")
+    ab = a * b
+    c = np.maximum(lo, -(-vol // ab))
+    cost = ab + (a + b) * c
+    best = int(cost.min())
+    if ub_cost is None:
+        return best, lo, hi
+    ok = cost <= ub_cost
+    if not ok.any():
+        return best, lo, lo
+    c_top = (int(ub_cost) - ab[ok]) // (a[ok] + b[ok])
+    return best, int(min(a[ok].min(), c[ok].min())), int(max(a[ok].max(), c_top.max()))
+
+
+def cost_lower_bound(items: np.ndarray) -> int:
+    """Least bin cost over integer extents whose area/volume holds the items (an admissible bound).
+
+    :param items: item dimensions, shape ``(N, dim)``.
+    :return: ``min W + H`` s.t. ``W H >= A`` (2D) or ``min LW + WH + LH`` s.t. ``L W H >= V`` (3D), every
+        extent at least the largest smallest side of an item.
+    """
+    return _feasible_extents(items)[0]
 
 
 @dataclass
@@ -100,7 +117,6 @@ class _Model:
     sep: dict[tuple[int, int, int], Any] = field(default_factory=dict)  # (i, j, axis): i before j along axis
     sized: dict[tuple[int, int], tuple[Any, Any]] = field(default_factory=dict)  # (i, axis): (size, far face) vars
     areas: dict[tuple[int, int], Any] = field(default_factory=dict)  # (i, axis): cross-section area var (3D)
-    classes: list[list[int]] = field(default_factory=list)
     anchor: int | None = None  # item whose centre is in the lower half of the horizontal axes
 
     def size_expr(self, i: int, a: int) -> Any:
@@ -108,28 +124,14 @@ class _Model:
         return int(o[0, a]) + sum(int(o[r, a] - o[0, a]) * v for r, v in enumerate(self.rot[i], start=1))
 
 
-def _classes(items: np.ndarray) -> list[list[int]]:
-    groups: dict[tuple[int, ...], list[int]] = {}
-    for i, it in enumerate(items):
-        groups.setdefault(tuple(sorted(int(v) for v in it)), []).append(i)
-    return [g for g in groups.values()]
-
-
 def _build(items: np.ndarray, support: bool, ub_cost: int, *, symmetry: bool = True, redundant: bool = True) -> _Model:
     items = np.asarray(items, dtype=np.int64)
     n, dim = items.shape
     g = dim - 1
     m = cp_model.CpModel()
-    lb_e = _extent_lower_bounds(items)
-    # Bounds on each extent implied by cost <= ub_cost and the other extents' lower bounds.
-    if dim == 2:
-        ub_e = [ub_cost - int(lb_e[1 - a]) for a in range(2)]
-    else:
-        ub_e = []
-        for a in range(3):
-            b, c = (k for k in range(3) if k != a)
-            ub_e.append((ub_cost - int(lb_e[b] * lb_e[c])) // int(lb_e[b] + lb_e[c]))
-    ub_e = [max(int(u), int(lb_e[a])) for a, u in enumerate(ub_e)]
+    lb_cost, e_lo, e_hi = _feasible_extents(items, ub_cost)
+    lb_e = np.full(dim, e_lo, dtype=np.int64)
+    ub_e = [e_hi] * dim
     ext = [m.new_int_var(int(lb_e[a]), ub_e[a], f"E{a}") for a in range(dim)]
     orient = [orientations(it) for it in items]
     rot = []
@@ -142,7 +144,7 @@ def _build(items: np.ndarray, support: bool, ub_cost: int, *, symmetry: bool = T
     for i in range(n):
         smin = int(items[i].min())
         pos.append([m.new_int_var(0, max(0, ub_e[a] - smin), f"p{i}_{a}") for a in range(dim)])
-    mdl = _Model(m, dim, orient, rot, pos, ext, classes=_classes(items))
+    mdl = _Model(m, dim, orient, rot, pos, ext)
     # Interval variables need affine start, size and end, so rotated sizes and far faces get variables.
     size: list[list[Any]] = []
     ivl = []
@@ -184,7 +186,7 @@ def _build(items: np.ndarray, support: bool, ub_cost: int, *, symmetry: bool = T
             m.add(vol >= int(np.prod(items, axis=1).sum()))
             mdl.volume = vol
     m.add(cost <= ub_cost)
-    m.add(cost >= cost_lower_bound(items, max(ub_e)))
+    m.add(cost >= lb_cost)
     m.minimize(cost)
 
     # No overlap.
@@ -198,11 +200,14 @@ def _build(items: np.ndarray, support: bool, ub_cost: int, *, symmetry: bool = T
                     # two items too long to sit side by side along an axis in any bin within the bounds
                     if int(items[i].min() + items[j].min()) > ub_e[a]:
                         continue
+                    pair = []
                     for u, v in ((i, j), (j, i)):
                         b = m.new_bool_var(f"sep{u}_{v}_{a}")
                         m.add(pos[u][a] + size[u][a] <= pos[v][a]).only_enforce_if(b)
                         mdl.sep[u, v, a] = b
-                        lits.append(b)
+                        pair.append(b)
+                    m.add_at_most_one(pair)
+                    lits += pair
                 m.add_bool_or(lits)
     if redundant:
         # Items crossing a line (plane) along one axis fit in the bin's cross-section there.
@@ -245,27 +250,22 @@ def _build(items: np.ndarray, support: bool, ub_cost: int, *, symmetry: bool = T
                     c2 = 2 * pos[i][a] + size[i][a]
                     m.add(2 * pos[j][a] <= c2).only_enforce_if(s)
                     m.add(c2 <= 2 * pos[j][a] + 2 * size[j][a]).only_enforce_if(s)
-                if (j, i, g) in mdl.sep:
+                if dim == 3:
+                    # resting on j: above it, and overlapping it horizontally (the centre is over j)
                     m.add_implication(s, mdl.sep[j, i, g])
+                    for a in range(g):
+                        for key in ((i, j, a), (j, i, a)):
+                            if key in mdl.sep:
+                                m.add_implication(s, ~mdl.sep[key])
                 mdl.rests[i, j] = s
                 lits.append(s)
             m.add_bool_or(lits)
 
     if symmetry:
-        span = max(ub_e) + 1
-        for cls in mdl.classes:
-            for i, j in zip(cls, cls[1:]):
-                # identical items are interchangeable, and never share a corner
-                m.add(pos[i][0] <= pos[j][0])
-                key_i = sum(pos[i][a] * span ** (dim - 1 - a) for a in range(dim))
-                key_j = sum(pos[j][a] * span ** (dim - 1 - a) for a in range(dim))
-                m.add(key_i + 1 <= key_j)
-        unique = [c[0] for c in mdl.classes if len(c) == 1]
-        if unique:
-            k = max(unique, key=lambda i: (int(np.prod(items[i])), -i))
-            mdl.anchor = k
-            for a in range(g):
-                m.add(2 * pos[k][a] + size[k][a] <= ext[a])
+        k = int(np.argmax(np.prod(items, axis=1)))
+        mdl.anchor = k
+        for a in range(g):
+            m.add(2 * pos[k][a] + size[k][a] <= ext[a])
         if dim == 3:
             m.add(ext[0] >= ext[1])
     return mdl
@@ -276,7 +276,7 @@ def _canonical(mdl: _Model, positions: np.ndarray, sizes: np.ndarray) -> tuple[n
     pos = np.array(positions, dtype=np.int64)
     siz = np.array(sizes, dtype=np.int64)
     dim = mdl.dim
-    if dim == 3:
+    if dim == 3 and mdl.anchor is not None:
         e = (pos + siz).max(axis=0)
         if e[0] < e[1]:
             pos = pos[:, [1, 0, 2]]
@@ -287,9 +287,6 @@ def _canonical(mdl: _Model, positions: np.ndarray, sizes: np.ndarray) -> tuple[n
         for a in range(dim - 1):
             if 2 * pos[k, a] + siz[k, a] > e[a]:
                 pos[:, a] = e[a] - pos[:, a] - siz[:, a]
-    for cls in mdl.classes:
-        order = sorted(cls, key=lambda i: tuple(pos[i].tolist()))
-        pos[cls], siz[cls] = pos[order], siz[order]
     return pos, siz
 
 
@@ -370,7 +367,7 @@ def solve_cpsat(
         bound on the cost, ``None`` when unknown), ``feasible`` (False only for the fallback packing, which
         a benchmark must score 0), ``source`` (``"cpsat"``, ``"hint"`` or ``"lego-fallback"``), ``workers``,
         ``time_limit``.
-    :raises ValueError: a bad ``dim``, item array or hint.
+    :raises ValueError: a bad ``dim``, item array, time limit, worker count or hint.
     """
     t0 = time.perf_counter()
     items = np.asarray(items, dtype=np.int64)
@@ -382,6 +379,8 @@ def solve_cpsat(
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     time_limit = float(time_limit)
+    if not time_limit > 0:
+        raise ValueError(f"time_limit must be positive, got {time_limit}")
 
     fallback: tuple[np.ndarray, np.ndarray]
     if hint is not None:
@@ -421,7 +420,8 @@ def solve_cpsat(
         extra.update(objective=_cost(pos, siz), bound=float(solver.best_objective_bound), feasible=True, source="cpsat")
     else:
         pos, siz = fallback
-        extra.update(objective=None, bound=None, feasible=hint is not None, source="hint" if hint is not None else "lego-fallback")
+        source = "hint" if hint is not None else "lego-fallback"
+        extra.update(objective=None, bound=None, feasible=hint is not None, source=source)
         if status == cp_model.INFEASIBLE:
             extra["bound"] = float(ub_cost + 1)
     extra["solver_seconds"] = float(solver.wall_time)

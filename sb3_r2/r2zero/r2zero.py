@@ -1,0 +1,622 @@
+"""R2Zero: the Ranked Reward algorithm of the R2 paper (Algorithm 1) as a Stable-Baselines3 algorithm.
+
+Each iteration plays ``episodes_per_iteration`` games with MCTS guided by the network (``n_parallel_games``
+games searched in lockstep, one network call per simulation wave), reshapes each game's MDP return to
+``z = ±1`` with the shared ranked-reward buffer (eq. 2, :class:`~sb3_r2.common.ranked_reward.RankedRewardBuffer`),
+stores ``(s, pi, z)`` for every move in the replay ``D`` (the last ``replay_games`` games), then takes
+``gradient_steps`` Adam steps on mini-batches drawn uniformly from ``D``: cross-entropy of the policy to
+``pi`` and mean squared error of the value to ``z``.
+"""
+
+from __future__ import annotations
+
+import io
+import pathlib
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import safe_mean
+from stable_baselines3.common.vec_env import DummyVecEnv
+from torch.nn import functional as F
+
+from sb3_r2.common.mcts import BatchedMCTS, as_simulator, ranked_values, visit_policy
+from sb3_r2.common.ranked_reward import RankedRewardBuffer
+from sb3_r2.r2zero.policies import SetPolicy, compatible_observation_space
+
+__all__ = ["GameReplay", "R2Zero"]
+
+SelfR2Zero = TypeVar("SelfR2Zero", bound="R2Zero")
+
+
+def _trim(mask: np.ndarray) -> int:
+    """Number of slots up to the last valid one (at least 1)."""
+    idx = np.flatnonzero(mask)
+    return int(idx[-1]) + 1 if len(idx) else 1
+
+
+class GameReplay:
+    """The replay ``D`` of Algorithm 1: ``(s, pi, z)`` of every move of the last ``max_games`` games.
+
+    Observations are stored trimmed to their valid candidates (ragged), so memory stays small; mini-batches
+    are padded to their own longest candidate set.
+
+    :param max_games: games kept (the paper: 500); the oldest game is dropped first.
+    """
+
+    def __init__(self, max_games: int) -> None:
+        self.max_games = int(max_games)
+        self.games: deque[tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray], float]] = deque(maxlen=self.max_games)
+
+    def add_game(self, actions: list[np.ndarray], masks: list[np.ndarray], pis: list[np.ndarray], z: float) -> None:
+        """:param actions: per move, candidate features ``(m_t, F)``.
+        :param masks: per move, ``(m_t,)`` bool.
+        :param pis: per move, MCTS policy ``(m_t,)``.
+        :param z: the game's ranked reward.
+        """
+        self.games.append((actions, masks, pis, float(z)))
+
+    def __len__(self) -> int:
+        return sum(len(g[0]) for g in self.games)
+
+    @property
+    def n_games(self) -> int:
+        return len(self.games)
+
+    def flat(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
+        """All stored samples ``(actions, mask, pi, z)``, oldest first."""
+        return [(a, m, p, g[3]) for g in self.games for a, m, p in zip(g[0], g[1], g[2])]
+
+    @staticmethod
+    def collate(samples: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, float]]) -> tuple[np.ndarray, ...]:
+        """Pad samples into ``actions (b, m, F)``, ``mask (b, m)``, ``pi (b, m)``, ``z (b,)``."""
+        m = max(len(s[1]) for s in samples)
+        f = samples[0][0].shape[1]
+        b = len(samples)
+        actions = np.zeros((b, m, f), np.float32)
+        mask = np.zeros((b, m), bool)
+        pi = np.zeros((b, m), np.float32)
+        z = np.empty(b, np.float32)
+        for i, (a, mk, p, zz) in enumerate(samples):
+            actions[i, : len(mk)] = a
+            mask[i, : len(mk)] = mk
+            pi[i, : len(mk)] = p
+            z[i] = zz
+        return actions, mask, pi, z
+
+
+class _Slot:
+    """One game being played: its state, return, move count and recorded ``(s, pi)``."""
+
+    __slots__ = ("state", "obs", "ret", "t", "actions", "masks", "pis")
+
+    def __init__(self, state: Any, obs: Any) -> None:
+        self.state, self.obs, self.ret, self.t = state, obs, 0.0, 0
+        self.actions: list[np.ndarray] = []
+        self.masks: list[np.ndarray] = []
+        self.pis: list[np.ndarray] = []
+
+
+class R2Zero(BaseAlgorithm):
+    """Ranked Reward (R2) self-play with MCTS (Laterre et al. 2018, Algorithm 1).
+
+    :param policy: ``"SetPolicy"`` (sec. 4.2) or a :class:`~sb3_r2.r2zero.policies.SetPolicy` subclass.
+    :param env: a searchable env (``get_state``/``set_state``, :mod:`sb3_r2.common.protocol`) with a
+        candidate-set ``Dict`` observation, e.g. ``BinPack2D-v0``; an env id string is made with
+        ``gymnasium.make``. Other small ``Discrete`` envs are searched through deep copies.
+    :param learning_rate: Adam learning rate, a float or a schedule of the remaining progress (sec. 5:
+        "trained by gradient descent (Adam)"; the rate is not given in the paper).
+    :param episodes_per_iteration: games ``M`` per iteration (sec. 5: 50).
+    :param reward_buffer_size: size of the ranked-reward buffer ``B`` (sec. 5: 250).
+    :param percentile: ``alpha`` of eq. 2 (sec. 5.1: 75 is best on 10 items); ``None``: Rank-Free (the
+        value target is the raw MDP return).
+    :param max_reward: a return ``>=`` this always ranks ``+1`` (eq. 2's ``r = 1``: the paper's rewards
+        ``C*/C`` are at most 1); ``None``: no such rule.
+    :param n_simulations: MCTS simulations ``S`` per move (sec. 5: 300).
+    :param replay_games: ``D`` holds the moves of this many most recent games (sec. 5: 500).
+    :param batch_size: mini-batch size ``b`` (sec. 5: 32).
+    :param gradient_steps: optimisation steps ``J`` per iteration (sec. 5: 50).
+    :param c_puct: PUCT exploration constant (AlphaZero's search; not given in the paper).
+    :param dirichlet_alpha: concentration of the root Dirichlet noise (AlphaZero; not in the paper).
+    :param dirichlet_fraction: weight of the root noise, ``0`` disables it.
+    :param temperature: moves are sampled from ``pi ∝ N^(1/temperature)`` (Algorithm 1: "sample
+        ``a_t ~ pi``", i.e. 1); a float or a function of the move index ``t``; ``0`` plays the most visited.
+    :param n_parallel_games: games searched in lockstep (their leaves share one network call).
+    :param value_loss_coef: weight of the value loss.
+    :param stats_window_size: episodes averaged in the ``rollout/`` logs.
+    :param tensorboard_log: tensorboard log folder (``None``: none).
+    :param policy_kwargs: extra arguments of the policy (``embed_dim``, ``n_layers``, ``head_dim``,
+        ``optimizer_kwargs`` ...).
+    :param verbose: 0 quiet, 1 logs, 2 debug.
+    :param seed: seed of torch, numpy, the env, the tie coin and the search noise.
+    :param device: ``"auto"`` (CUDA if present), ``"cpu"`` or ``"cuda"``.
+    :param _init_setup_model: build the network at construction (``load`` passes ``False``).
+    """
+
+    policy_aliases = {"SetPolicy": SetPolicy}  # noqa: RUF012
+    policy: SetPolicy
+
+    def __init__(
+        self,
+        policy: str | type[SetPolicy],
+        env: GymEnv | str | None,
+        *,
+        learning_rate: float | Schedule = 1e-3,
+        episodes_per_iteration: int = 50,
+        reward_buffer_size: int = 250,
+        percentile: float | None = 75.0,
+        max_reward: float | None = 1.0,
+        n_simulations: int = 300,
+        replay_games: int = 500,
+        batch_size: int = 32,
+        gradient_steps: int = 50,
+        c_puct: float = 1.25,
+        dirichlet_alpha: float = 0.3,
+        dirichlet_fraction: float = 0.25,
+        temperature: float | Callable[[int], float] = 1.0,
+        n_parallel_games: int = 50,
+        value_loss_coef: float = 1.0,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            support_multi_env=False,
+            seed=seed,
+        )
+        if env is not None and not isinstance(self.action_space, spaces.Discrete):
+            raise ValueError(f"R2Zero needs a Discrete action space, got {self.action_space}")
+        self.episodes_per_iteration = _int_at_least(episodes_per_iteration, 1, "episodes_per_iteration")
+        self.reward_buffer_size = _int_at_least(reward_buffer_size, 1, "reward_buffer_size")
+        if percentile is not None and (isinstance(percentile, bool) or not 0 < float(percentile) < 100):
+            raise ValueError(f"percentile must be in (0, 100) or None (Rank-Free), got {percentile!r}")
+        self.percentile = None if percentile is None else float(percentile)
+        self.max_reward = None if max_reward is None else float(max_reward)
+        self.n_simulations = _int_at_least(n_simulations, 1, "n_simulations")
+        self.replay_games = _int_at_least(replay_games, 1, "replay_games")
+        self.batch_size = _int_at_least(batch_size, 1, "batch_size")
+        self.gradient_steps = _int_at_least(gradient_steps, 0, "gradient_steps")
+        self.c_puct = _positive(c_puct, "c_puct")
+        self.dirichlet_alpha = _positive(dirichlet_alpha, "dirichlet_alpha")
+        if not 0 <= float(dirichlet_fraction) <= 1:
+            raise ValueError(f"dirichlet_fraction must be in [0, 1], got {dirichlet_fraction!r}")
+        self.dirichlet_fraction = float(dirichlet_fraction)
+        if not callable(temperature) and not float(temperature) >= 0:
+            raise ValueError(f"temperature must be >= 0 or a function of the move index, got {temperature!r}")
+        self.temperature = temperature
+        self.n_parallel_games = _int_at_least(n_parallel_games, 1, "n_parallel_games")
+        self.value_loss_coef = float(value_loss_coef)
+        self._reward_buffer_state: dict[str, Any] | None = None
+        self._iteration = 0
+        self._last_win_rate = float("nan")
+        self._last_threshold = float("nan")
+        self._sims_per_second = float("nan")
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ set-up
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs)
+        self.policy = self.policy.to(self.device)
+        self.policy.set_training_mode(False)
+        self.reward_buffer = RankedRewardBuffer(
+            self.reward_buffer_size, self.percentile, self.max_reward, seed=None if self.seed is None else [self.seed, 0x5232]
+        )
+        if self._reward_buffer_state is not None:
+            self.reward_buffer.set_state(self._reward_buffer_state)
+        self.replay_buffer = GameReplay(self.replay_games)
+        self._rng = np.random.default_rng(self.seed)
+        self._search: BatchedMCTS | None = None
+        self._sim: Any = None
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "reward_buffer", "_search", "_sim", "_rng"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.optimizer"], []
+
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Sequence[str] | None = None,
+        include: Sequence[str] | None = None,
+    ) -> None:
+        """Save policy, optimiser, settings and the ranked-reward buffer (not ``D``: :meth:`save_replay_buffer`)."""
+        self._reward_buffer_state = self.reward_buffer.get_state()
+        super().save(path, exclude=exclude, include=include)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfR2Zero],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> SelfR2Zero:
+        """SB3's ``load``; an ``env`` whose observation differs only in keys the set network does not read
+        (anything but ``"actions"``/``"action_mask"``) is accepted, and its space replaces the saved one."""
+        if env is not None and isinstance(env.observation_space, spaces.Dict) and "actions" in env.observation_space.spaces:
+            from stable_baselines3.common.save_util import load_from_zip_file
+
+            data, _, _ = load_from_zip_file(path, device="cpu", load_data=True)
+            if data and compatible_observation_space(data["observation_space"], env.observation_space):
+                custom_objects = {"observation_space": env.observation_space, **(custom_objects or {})}
+            if isinstance(path, io.BufferedIOBase):
+                path.seek(0)
+        return super().load(path, env=env, device=device, custom_objects=custom_objects, **kwargs)
+
+    def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """Pickle the replay ``D`` to ``path``."""
+        save_to_pkl(path, self.replay_buffer, self.verbose)
+
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """Restore ``D`` from :meth:`save_replay_buffer`."""
+        buf = load_from_pkl(path, self.verbose)
+        if not isinstance(buf, GameReplay):
+            raise TypeError(f"{path} does not hold an R2Zero replay buffer (got {type(buf).__name__})")
+        self.replay_buffer = buf
+
+    # ------------------------------------------------------------------ search plumbing
+    def _terminal_value(self, returns: np.ndarray) -> np.ndarray:
+        """Value of terminal search nodes: eq. 2 against the buffer's *current* threshold (ties: 0).
+
+        Read at every call, never cached. With an empty buffer (the first games) a terminal is worth 0.
+        """
+        if self.reward_buffer.percentile is None:
+            return np.asarray(returns, dtype=np.float64).copy()
+        if len(self.reward_buffer) == 0:
+            return np.zeros(np.shape(returns))
+        return ranked_values(returns, threshold=self.reward_buffer.threshold(), max_reward=self.reward_buffer.max_reward)
+
+    def _network_evaluator(self):
+        def evaluate(obs: list[Any], states: list[Any], returns: np.ndarray, masks: np.ndarray):
+            actions = np.stack([o["actions"] for o in obs])
+            return self.policy.evaluate_numpy(actions, masks)
+
+        return evaluate
+
+    def _make_search(self, simulator: Any, n_trees: int, *, c_puct: float | None = None) -> BatchedMCTS:
+        return BatchedMCTS(
+            simulator,
+            self._network_evaluator(),
+            self._terminal_value,
+            n_trees=n_trees,
+            n_actions=int(self.action_space.n),
+            c_puct=self.c_puct if c_puct is None else c_puct,
+            dirichlet_alpha=self.dirichlet_alpha,
+            dirichlet_fraction=self.dirichlet_fraction,
+            rng=self._rng,
+        )
+
+    def _game_simulator(self) -> Any:
+        if self.env is None:
+            raise RuntimeError("R2Zero.learn() needs an env: pass one to R2Zero(...) or R2Zero.load(path, env=...)")
+        if not isinstance(self.env, DummyVecEnv):
+            raise TypeError(f"R2Zero plays its games itself and needs a single-env DummyVecEnv, got {type(self.env).__name__}")
+        if self._sim is None:
+            self._sim = as_simulator(self.env.envs[0])
+        return self._sim
+
+    def _temperature(self, t: int) -> float:
+        return float(self.temperature(t)) if callable(self.temperature) else float(self.temperature)
+
+    # ------------------------------------------------------------------ learning
+    def learn(
+        self: SelfR2Zero,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "R2Zero",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfR2Zero:
+        """Run Algorithm 1 until ``total_timesteps`` moves have been played (whole iterations).
+
+        A ``KeyboardInterrupt`` stops at once and is re-raised; the model stays usable (and savable): the
+        network holds the last completed update and the unfinished games are dropped.
+
+        :param total_timesteps: env steps (moves actually played) to train for.
+        :param callback: SB3 callback(s): ``on_step`` after every move with ``dones``/``infos`` in
+            ``locals``, ``on_rollout_start``/``on_rollout_end`` around each iteration's self-play.
+        :param log_interval: dump the logs every this many iterations.
+        :param tb_log_name: tensorboard run name.
+        :param reset_num_timesteps: start counting from 0.
+        :param progress_bar: show a progress bar (tqdm and rich).
+        """
+        sim = self._game_simulator()
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        callback.on_training_start(locals(), globals())
+        try:
+            while self.num_timesteps < total_timesteps:
+                if not self._self_play(sim, callback):
+                    break
+                self._iteration += 1
+                self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+                self.train()
+                if log_interval and self._iteration % log_interval == 0:
+                    self.dump_logs()
+        finally:
+            self.policy.set_training_mode(False)
+            self._search = None
+            callback.on_training_end()
+        return self
+
+    def _self_play(self, sim: Any, callback: BaseCallback) -> bool:
+        """Play one iteration's games (Algorithm 1, inner loop); ``False`` when a callback stops training."""
+        callback.on_rollout_start()
+        n_games = self.episodes_per_iteration
+        b = min(self.n_parallel_games, n_games)
+        if self._search is None or self._search.n_trees != b:
+            self._search = self._make_search(sim, b)
+        search = self._search
+        slots: list[_Slot | None] = [None] * b
+        started, wins, finished = 0, 0, 0
+        thresholds: list[float] = []
+        t_start = time.perf_counter()
+        sims_before, search_before = search.stats["simulations"], search.stats["search_s"]
+
+        def start(i: int) -> None:
+            nonlocal started
+            obs, _ = sim.reset()
+            slots[i] = _Slot(sim.get_state(), obs)
+            started += 1
+
+        for i in range(b):
+            start(i)
+        search.set_roots(list(range(b)), [s.state for s in slots], None)
+        while any(s is not None for s in slots):
+            trees = [i for i, s in enumerate(slots) if s is not None]
+            counts = search.search(trees, self.n_simulations, add_noise=True)
+            fresh: list[int] = []
+            for row, i in enumerate(trees):
+                slot = slots[i]
+                pi = visit_policy(counts[row : row + 1])[0]
+                mask = np.asarray(slot.obs["action_mask"], dtype=bool)
+                m = _trim(mask)
+                slot.actions.append(np.array(slot.obs["actions"][:m], dtype=np.float32))  # a copy: frees the padded obs
+                slot.masks.append(mask[:m].copy())
+                slot.pis.append(pi[:m].astype(np.float32))
+                tau = self._temperature(slot.t)
+                play = visit_policy(counts[row : row + 1], tau)[0]
+                action = int(self._rng.choice(len(play), p=play)) if tau > 0 else int(play.argmax())
+                sim.set_state(slot.state)
+                obs, reward, terminated, truncated, info = sim.step(action)
+                slot.ret += float(reward)
+                slot.t += 1
+                slot.obs, slot.state = obs, sim.get_state()
+                self.num_timesteps += 1
+                done = bool(terminated or truncated)
+                info = dict(info)
+                if done:
+                    z, thr = self.reward_buffer.add_and_rank(slot.ret)
+                    self.replay_buffer.add_game(slot.actions, slot.masks, slot.pis, z)
+                    wins += z > 0
+                    finished += 1
+                    thresholds.append(thr)
+                    info["episode"] = {"r": slot.ret, "l": slot.t, "t": round(time.time() - self.start_time / 1e9, 6)}
+                    info["ranked_reward"], info["rank_threshold"] = z, thr
+                    self.ep_info_buffer.append(info["episode"])
+                    if "is_success" in info:
+                        self.ep_success_buffer.append(bool(info["is_success"]))
+                    self._episode_num += 1
+                dones, infos, rewards, actions = np.array([done]), [info], np.array([reward], np.float32), np.array([action])
+                callback.update_locals({"self": self, "dones": dones, "infos": infos, "rewards": rewards, "actions": actions})
+                if not callback.on_step():
+                    return False
+                if done:
+                    slots[i] = None
+                    search.clear(i)
+                    if started < n_games:
+                        start(i)
+                        fresh.append(i)
+                elif not search.reroot(i, action):
+                    fresh.append(i)
+            if fresh:
+                search.set_roots(fresh, [slots[i].state for i in fresh], [slots[i].ret for i in fresh])
+        elapsed = time.perf_counter() - t_start
+        search_s = search.stats["search_s"] - search_before
+        self._sims_per_second = (search.stats["simulations"] - sims_before) / max(search_s, 1e-9)
+        self._last_win_rate = wins / max(finished, 1)
+        self._last_threshold = thresholds[-1] if thresholds else float("nan")
+        self._last_selfplay_s = elapsed
+        callback.update_locals(locals())
+        callback.on_rollout_end()
+        return True
+
+    def train(self) -> None:
+        """``gradient_steps`` Adam steps on uniform mini-batches of ``D`` (Algorithm 1, last loop)."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        samples = self.replay_buffer.flat()
+        if not samples or self.gradient_steps == 0:
+            self.policy.set_training_mode(False)
+            return
+        pol, val, ent = [], [], []
+        for _ in range(self.gradient_steps):
+            idx = self._rng.integers(len(samples), size=self.batch_size)
+            actions, mask, pi, z = (th.as_tensor(x, device=self.device) for x in GameReplay.collate([samples[j] for j in idx]))
+            logits, value = self.policy.net(actions, mask)
+            logp = th.log_softmax(logits, dim=-1)
+            policy_loss = -th.where(mask, pi * logp, th.zeros_like(logp)).sum(dim=-1).mean()
+            value_loss = F.mse_loss(value, z)
+            loss = policy_loss + self.value_loss_coef * value_loss
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            self.policy.optimizer.step()
+            with th.no_grad():
+                entropy = -th.where(mask, logp.exp() * logp, th.zeros_like(logp)).sum(dim=-1).mean()
+            pol.append(policy_loss.item())
+            val.append(value_loss.item())
+            ent.append(entropy.item())
+        self._n_updates += self.gradient_steps
+        self.policy.set_training_mode(False)
+        self.logger.record("train/policy_loss", float(np.mean(pol)))
+        self.logger.record("train/value_loss", float(np.mean(val)))
+        self.logger.record("train/entropy", float(np.mean(ent)))
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/replay_moves", len(samples))
+
+    def dump_logs(self) -> None:
+        """Record the ``rollout/``, ``r2/`` and ``time/`` keys and write all logs at ``num_timesteps``."""
+        elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
+        fps = int((self.num_timesteps - self._num_timesteps_at_start) / elapsed)
+        self.logger.record("time/iterations", self._iteration, exclude="tensorboard")
+        if self.ep_info_buffer:
+            self.logger.record("rollout/ep_rew_mean", safe_mean([ep["r"] for ep in self.ep_info_buffer]))
+            self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))
+        if self.ep_success_buffer:
+            self.logger.record("rollout/optimality_rate", safe_mean(list(self.ep_success_buffer)))
+        self.logger.record("r2/threshold", self._last_threshold)
+        self.logger.record("r2/win_rate", self._last_win_rate)
+        self.logger.record("time/fps", fps)
+        self.logger.record("time/simulations_per_second", self._sims_per_second)
+        self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(step=self.num_timesteps)
+
+    # ------------------------------------------------------------------ inference
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """The network alone: masked argmax of the policy logits (``deterministic=False`` samples).
+
+        Unlike SB3's default, ``deterministic`` is ``True``: R2's network is used greedily (appendix C).
+        Use :meth:`solve` for MCTS at inference.
+        """
+        return self.policy.predict(observation, state, episode_start, deterministic)
+
+    def solve(
+        self,
+        env_or_items: Any,
+        *,
+        n_simulations: int | None = None,
+        c_puct: float | None = None,
+        n_parallel: int = 50,
+        support: bool = True,
+    ) -> dict[str, Any] | list[dict[str, Any]]:
+        """Solve with MCTS guided by the network (no noise, most visited move, tree reuse).
+
+        :param env_or_items: a searchable env already ``reset`` (one game from its current state), one
+            ``(N, dim)`` item array, or a list of item arrays (solved ``n_parallel`` at a time in lockstep).
+        :param n_simulations: simulations per move (default: the training setting).
+        :param c_puct: PUCT constant (default: the training setting).
+        :param n_parallel: games searched together for a list of instances.
+        :param support: centre-of-gravity constraint of the env built for item arrays.
+        :return: per game ``{"reward", "actions", "info"}`` (plus ``"positions"``, ``"sizes"`` for items);
+            a list for a list of instances.
+        """
+        from sb3_r2.envs.binpack import BinPackEnv  # local: keeps the algorithm importable without the envs
+
+        n_sim = self.n_simulations if n_simulations is None else _int_at_least(n_simulations, 1, "n_simulations")
+        if hasattr(env_or_items, "step"):
+            sim = as_simulator(env_or_items)
+            return run_search_games(self, sim, [sim.get_state()], n_sim, c_puct=c_puct)[0]
+        single = isinstance(env_or_items, np.ndarray) and env_or_items.ndim == 2
+        item_sets = [np.asarray(env_or_items)] if single else [np.asarray(x) for x in env_or_items]
+        if not item_sets:
+            return []
+        dim = item_sets[0].shape[1]
+        k, f = self.observation_space["actions"].shape
+        if f != 3 * dim + 4:
+            raise ValueError(f"this model was trained on {(f - 4) // 3}D instances, got {dim}D items")
+        env = BinPackEnv(dim=dim, n_items=max(len(x) for x in item_sets), support=support, max_candidates=k)
+        states = []
+        for items in item_sets:
+            env.reset(options={"items": items})
+            states.append(env.get_state())
+        out: list[dict[str, Any]] = []
+        for lo in range(0, len(states), n_parallel):
+            out += run_search_games(self, env, states[lo : lo + n_parallel], n_sim, c_puct=c_puct)
+        for res in out:
+            env.set_state(res.pop("state"))
+            res["positions"], res["sizes"] = env.packing()
+        return out[0] if single else out
+
+
+def run_search_games(
+    model: R2Zero | None, sim: Any, states: list[Any], n_simulations: int, *, c_puct: float | None = None, search=None
+) -> list[dict[str, Any]]:
+    """Play games from ``states`` to the end in lockstep, each move the most visited root action.
+
+    :param model: supplies the network evaluator and terminal values (ignored when ``search`` is given).
+    :param sim: the simulator.
+    :param states: one start state per game.
+    :param n_simulations: simulations per move.
+    :param c_puct: PUCT constant override.
+    :param search: a ready :class:`BatchedMCTS` with at least ``len(states)`` trees (e.g. plain MCTS).
+    :return: per game ``{"reward", "actions", "info", "state"}`` (``state``: the final simulator state).
+    """
+    n = len(states)
+    if search is None:
+        assert model is not None
+        search = model._make_search(sim, n, c_puct=c_puct)
+    search.set_roots(list(range(n)), states, None)
+    rets, acts = [0.0] * n, [[] for _ in range(n)]
+    cur, infos, active = list(states), [{} for _ in range(n)], list(range(n))
+    while active:
+        counts = search.search(active, n_simulations, add_noise=False)
+        fresh, still = [], []
+        for row, i in enumerate(active):
+            a = int(counts[row].argmax())
+            sim.set_state(cur[i])
+            _, r, term, trunc, info = sim.step(a)
+            rets[i] += float(r)
+            acts[i].append(a)
+            cur[i] = sim.get_state()
+            if term or trunc:
+                infos[i] = info
+                search.clear(i)
+                continue
+            still.append(i)
+            if not search.reroot(i, a):
+                fresh.append(i)
+        if fresh:
+            search.set_roots(fresh, [cur[i] for i in fresh], [rets[i] for i in fresh])
+        active = still
+    return [{"reward": rets[i], "actions": acts[i], "info": infos[i], "state": cur[i]} for i in range(n)]
+
+
+def _int_at_least(value: Any, low: int, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _positive(value: Any, name: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
+    if not v > 0:
+        raise ValueError(f"{name} must be a positive number, got {value!r}")
+    return v

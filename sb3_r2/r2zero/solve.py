@@ -1,0 +1,126 @@
+"""``sb3-r2 solve`` methods built on the tree search: ``r2``, ``r2-net`` and the plain ``mcts`` baseline.
+
+* ``r2``: MCTS guided by an R2Zero network (``--simulations`` per move, most visited move).
+* ``r2-net``: the network alone, masked argmax at every move (appendix C's "network without MCTS").
+* ``mcts``: plain MCTS of appendix B, same tree code, uniform priors and one random roll-out per
+  simulation, values = raw MDP return (no network, no ranking).
+
+``--model PATH`` selects the network; by default the shipped model for the instance's dimension,
+``sb3_r2/models/binpack{dim}d_10.zip``, found with :mod:`importlib.resources`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import importlib.resources
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import torch as th
+
+from sb3_r2.baselines import SolveOptions, SolveResult
+from sb3_r2.common.mcts import BatchedMCTS, random_rollout_evaluator
+from sb3_r2.envs.binpack import BinPackEnv
+
+__all__ = ["PLAIN_MCTS_C_PUCT", "default_model_path", "load_model", "solve_mcts", "solve_r2", "solve_r2_net"]
+
+#: PUCT constant of the plain MCTS baseline (its values are raw rewards in (0, 1], not ±1).
+PLAIN_MCTS_C_PUCT = 0.5
+
+
+def default_model_path(dim: int) -> Path:
+    """Path of the shipped model for ``dim``.
+
+    :raises FileNotFoundError: when it is not installed.
+    """
+    ref = importlib.resources.files("sb3_r2") / "models" / f"binpack{dim}d_10.zip"
+    path = Path(str(ref))
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"no shipped R2Zero model for {dim}D ({path} is missing); pass --model PATH "
+            "or train one with examples/train_default_models.py"
+        )
+    return path
+
+
+@functools.lru_cache(maxsize=4)
+def _load(path: str):
+    from sb3_r2.r2zero.r2zero import R2Zero
+
+    return R2Zero.load(path, device="cpu")
+
+
+def load_model(model: str | None, dim: int):
+    """The R2Zero model at ``model`` (default: the shipped one for ``dim``), cached per process.
+
+    :raises FileNotFoundError: missing file.
+    :raises ValueError: a model for another dimension.
+    """
+    path = default_model_path(dim) if model is None else Path(model)
+    if not path.is_file():
+        raise FileNotFoundError(f"R2Zero model {path} not found")
+    m = _load(str(path.resolve()))
+    f = m.observation_space["actions"].shape[1]
+    if f != 3 * dim + 4:
+        raise ValueError(f"model {path} is for {(f - 4) // 3}D instances, not {dim}D")
+    return m
+
+
+@contextlib.contextmanager
+def _one_thread() -> Iterator[None]:
+    """Run torch on one thread: the batches here are tiny and extra threads only contend for the CPU."""
+    before = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        yield
+    finally:
+        th.set_num_threads(before)
+
+
+def solve_r2(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
+    """MCTS guided by the network, ``opts.simulations`` per move."""
+    model = load_model(opts.model, dim)
+    with _one_thread():
+        res = model.solve(np.asarray(items), n_simulations=opts.simulations, support=opts.support)
+    return SolveResult(res["positions"], res["sizes"], extra={"simulations": opts.simulations})
+
+
+def solve_r2_net(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
+    """The network alone: masked argmax of the policy at every move."""
+    model = load_model(opts.model, dim)
+    env = BinPackEnv(dim=dim, n_items=len(items), support=opts.support, max_candidates=model.action_space.n)
+    obs, _ = env.reset(options={"items": items})
+    done = False
+    with _one_thread():
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, done, _, _ = env.step(int(action))
+    pos, size = env.packing()
+    return SolveResult(pos, size)
+
+
+def solve_mcts(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
+    """Plain MCTS (appendix B): ``opts.simulations`` per move, uniform priors, one random roll-out each."""
+    from sb3_r2.r2zero.r2zero import run_search_games
+
+    env = BinPackEnv(dim=dim, n_items=len(items), support=opts.support)
+    env.reset(options={"items": items})
+    rng = np.random.default_rng(opts.seed)
+    rollout_env = BinPackEnv(dim=dim, n_items=len(items), support=opts.support)
+    evaluate = random_rollout_evaluator(rollout_env, lambda r: np.asarray(r, dtype=np.float64), rng)
+    search = BatchedMCTS(
+        env,
+        evaluate,
+        lambda r: np.asarray(r, dtype=np.float64),
+        n_trees=1,
+        n_actions=env.action_space.n,
+        c_puct=float(opts.extra.get("c_puct", PLAIN_MCTS_C_PUCT)),
+        dirichlet_fraction=0.0,
+        rng=rng,
+    )
+    res = run_search_games(None, env, [env.get_state()], opts.simulations, search=search)[0]
+    env.set_state(res["state"])
+    pos, size = env.packing()
+    return SolveResult(pos, size, extra={"simulations": opts.simulations})

@@ -1,0 +1,183 @@
+"""Batched PUCT search (sb3_r2/common/mcts.py): optimality on tiny instances, tree invariants, reuse, batching."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+
+from sb3_r2.common.mcts import (
+    BatchedMCTS,
+    DeepCopySimulator,
+    as_simulator,
+    random_rollout_evaluator,
+    ranked_values,
+    visit_policy,
+)
+from sb3_r2.envs.binpack import BinPackEnv
+from sb3_r2.envs.generator import generate
+from sb3_r2.r2zero.r2zero import run_search_games
+
+th.set_num_threads(1)
+
+
+def identity(r):
+    return np.asarray(r, dtype=np.float64)
+
+
+def best_return(env: BinPackEnv, state) -> float:
+    """Exhaustive optimum from ``state`` (tiny instances only)."""
+    env.set_state(state)
+    legal = np.flatnonzero(env.action_masks())
+    best = 0.0
+    for a in legal:
+        env.set_state(state)
+        _, r, done, _, _ = env.step(int(a))
+        best = max(best, r if done else best_return(env, env.get_state()))
+    return best
+
+
+def plain_search(env, n_trees: int, seed: int = 0, c_puct: float = 0.5) -> BatchedMCTS:
+    rng = np.random.default_rng(seed)
+    rollout = BinPackEnv(dim=env.dim, n_items=env.n_items) if isinstance(env, BinPackEnv) else env
+    return BatchedMCTS(
+        env,
+        random_rollout_evaluator(rollout, identity, rng),
+        identity,
+        n_trees=n_trees,
+        n_actions=env.action_space.n,
+        c_puct=c_puct,
+        dirichlet_fraction=0.0,
+        rng=rng,
+    )
+
+
+def check_invariants(s: BatchedMCTS, tree: int) -> None:
+    n = int(s.n_nodes[tree])
+    assert len(s.states[tree]) == n
+    for i in range(n):
+        ch = s.children[tree, i]
+        kids = ch[ch >= 0]
+        assert np.all(kids < n) and np.all(kids > 0)
+        assert np.all(s.prior[tree, i][ch >= 0] >= 0), "a child behind an illegal action"
+        if not s.terminal[tree, i]:
+            assert s.visits[tree, i] == 1 + s.visits[tree, kids].sum()
+    assert np.all(s.children[tree, n:] == -1)
+
+
+@pytest.mark.parametrize("dim,seed", [(2, 1), (2, 7), (3, 3)])
+def test_plain_mcts_finds_optimum_of_tiny_instance(dim, seed):
+    items = generate(dim, 3, 4, np.random.default_rng(seed))
+    env = BinPackEnv(dim=dim, n_items=3)
+    env.reset(options={"items": items})
+    root = env.get_state()
+    optimum = best_return(env, root)
+    res = run_search_games(None, env, [root], 300, search=plain_search(env, 1, seed))[0]
+    assert res["reward"] == pytest.approx(optimum)
+
+
+def test_tree_invariants_and_reuse():
+    env = BinPackEnv(dim=2, n_items=6)
+    states = []
+    for k in range(3):
+        env.reset(seed=k)
+        states.append(env.get_state())
+    s = plain_search(env, 3)
+    s.set_roots([0, 1, 2], states)
+    counts = s.search([0, 1, 2], 40)
+    assert counts.shape == (3, env.action_space.n)
+    assert np.all(counts.sum(axis=1) == 40)  # root visit = 1 (its own evaluation) + 40 simulations
+    for b in range(3):
+        check_invariants(s, b)
+    a = int(counts[0].argmax())
+    child = s.children[0, 0, a]
+    child_visits = s.visits[0, child]
+    assert s.reroot(0, a)
+    assert s.visits[0, 0] == child_visits
+    check_invariants(s, 0)
+    s.search([0], 10)
+    check_invariants(s, 0)
+    assert s.visits[0, 0] == child_visits + 10
+
+
+def test_one_evaluator_call_per_wave():
+    env = BinPackEnv(dim=2, n_items=8)
+    calls = []
+
+    def evaluate(obs, states, returns, masks):
+        calls.append(len(obs))
+        return masks / masks.sum(axis=1, keepdims=True), np.zeros(len(obs))
+
+    s = BatchedMCTS(env, evaluate, identity, n_trees=5, n_actions=env.action_space.n, dirichlet_fraction=0.0)
+    states = []
+    for k in range(5):
+        env.reset(seed=k)
+        states.append(env.get_state())
+    s.set_roots(range(5), states)
+    assert calls == [5]
+    s.search(range(5), 6)
+    assert calls[1:] == [5] * 6  # early waves: no terminal leaves, so every tree adds one leaf to the one batch
+
+
+class ChainEnv(gym.Env):
+    """Pick ``n`` digits; reward 1 only for the target sequence (no search protocol: deep-copy fallback)."""
+
+    def __init__(self, target=(2, 0, 3, 1)):
+        self.target = tuple(target)
+        self.action_space = spaces.Discrete(4)
+        self.observation_space = spaces.Box(0, 4, (len(target),), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.seq = []
+        return self._obs(), {}
+
+    def _obs(self):
+        o = np.zeros(len(self.target), np.float32)
+        o[: len(self.seq)] = np.array(self.seq) + 1
+        return o
+
+    def step(self, a):
+        self.seq.append(int(a))
+        done = len(self.seq) == len(self.target)
+        return self._obs(), float(done and tuple(self.seq) == self.target), done, False, {}
+
+
+def test_deepcopy_fallback_solves_chain():
+    env = ChainEnv()
+    sim = as_simulator(env)
+    assert isinstance(sim, DeepCopySimulator)
+    sim.reset(seed=0)
+    search = plain_search(sim, 1, c_puct=1.0)
+    res = run_search_games(None, sim, [sim.get_state()], 200, search=search)[0]
+    assert tuple(res["actions"]) == env.target and res["reward"] == 1.0
+
+
+def test_as_simulator_rejects_continuous_actions():
+    with pytest.raises(TypeError, match="Discrete"):
+        as_simulator(gym.make("Pendulum-v1"))
+
+
+@pytest.mark.parametrize(
+    "returns,threshold,max_reward,expected",
+    [
+        ([0.5, 0.8, 0.9], 0.8, None, [-1.0, 0.0, 1.0]),  # tie inside search: expected value 0
+        ([1.0, 0.8], 1.0, 1.0, [1.0, -1.0]),  # eq. 2: r = 1 always wins
+        ([0.3, 0.7], float("nan"), 1.0, [0.3, 0.7]),  # Rank-Free: raw returns
+    ],
+)
+def test_ranked_values(returns, threshold, max_reward, expected):
+    np.testing.assert_allclose(ranked_values(np.array(returns), threshold=threshold, max_reward=max_reward), expected)
+
+
+@pytest.mark.parametrize("temperature", [0.0, 0.05, 1.0, 2.0])
+def test_visit_policy(temperature):
+    counts = np.array([[0, 10, 30, 0], [5, 5, 0, 0]])
+    pi = visit_policy(counts, temperature)
+    np.testing.assert_allclose(pi.sum(axis=1), 1.0)
+    assert np.all(pi[counts == 0] == 0)
+    assert pi[0].argmax() == 2
+    if temperature == 0:
+        assert pi[1].tolist() == [1.0, 0.0, 0.0, 0.0]
