@@ -36,6 +36,7 @@ __all__ = ["add_arguments", "run", "run_benchmark"]
 DEFAULT_METHODS = ["random", "lego", "ep", "rectpack", "mcts", "r2-net", "r2", "cpsat", "ep-cpsat", "r2-cpsat"]
 TIME_LIMITED = {"cpsat", "ep-cpsat", "r2-cpsat", "rectpack"}
 TWO_D_ONLY = {"rectpack"}
+FULL = dict(dims=[2, 3], sizes=[10, 20, 30, 50], count=100, simulations=300, time_limit="match-r2")
 QUICK = dict(dims=[2, 3], sizes=[10], count=5, simulations=32, time_limit="2")
 
 
@@ -43,7 +44,7 @@ def _cell_seed(seed: int, dim: int, n: int) -> int:
     return seed * 1_000_003 + dim * 1_000 + n
 
 
-def test_set(out: str, dim: int, n: int, count: int, seed: int) -> InstanceSet:
+def test_set(out: str, dim: int, n: int, count: int, seed: int, side: int = 10) -> InstanceSet:
     """The cell's instances, generated once and then read back (so reruns use the same set)."""
     path = os.path.join(out, "instances", f"{dim}d_{n}.json")
     if os.path.exists(path):
@@ -51,7 +52,6 @@ def test_set(out: str, dim: int, n: int, count: int, seed: int) -> InstanceSet:
         if len(inst) == count:
             return inst
     rng = np.random.default_rng(_cell_seed(seed, dim, n))
-    side = 10
     inst = InstanceSet(dim, [generate(dim, n, side, rng) for _ in range(count)], [f"{dim}d-{n}-{k}" for k in range(count)])
     save_instances(path, inst)
     return inst
@@ -72,6 +72,7 @@ def run_benchmark(
     opts: SolveOptions,
     time_limit: str | None,
     seed: int = 0,
+    side: int = 10,
     progress: bool = True,
 ) -> list[dict]:
     """Run (or resume) every cell and return the per-instance rows."""
@@ -80,7 +81,7 @@ def run_benchmark(
     rows: list[dict] = []
     for dim in dims:
         for n in sizes:
-            inst = test_set(out, dim, n, count, seed)
+            inst = test_set(out, dim, n, count, seed, side)
             r2_seconds = None
             for method in methods:
                 if dim == 3 and method in TWO_D_ONLY:
@@ -205,9 +206,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--out", default="benchmark-results", help="output folder (default: benchmark-results)")
     p.add_argument("--quick", action="store_true", help="small version: 5 instances of 2D/3D-10, 32 simulations, 2 s limits")
-    p.add_argument("--dims", type=int, nargs="+", choices=(2, 3), default=[2, 3])
-    p.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 30, 50])
-    p.add_argument("--count", type=int, default=100, help="instances per cell (default: 100)")
+    p.add_argument("--dims", type=int, nargs="+", choices=(2, 3), default=FULL["dims"])
+    p.add_argument("--sizes", type=int, nargs="+", default=FULL["sizes"])
+    p.add_argument("--count", type=int, default=FULL["count"], help="instances per cell (default: 100)")
+    p.add_argument(
+        "--side", type=int, default=10, help="side of the square/cube cut into items (default: 10; the paper's tables use 30)"
+    )
     p.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=sorted(METHODS), metavar="METHOD")
     add_solve_options(p)
     # multi-start and beam for ep/ep-cpsat: the setting that reaches the strong figures in docs/results.md
@@ -224,10 +228,10 @@ def run(args: argparse.Namespace) -> int:
     from sb3_r2.cli import options_from_args
 
     if args.quick:
+        # --quick shrinks only what the user left at its default
         for k, v in QUICK.items():
-            if k == "time_limit" and args.time_limit != "match-r2":
-                continue
-            setattr(args, k, v)
+            if getattr(args, k) == FULL[k]:
+                setattr(args, k, v)
     opts = options_from_args(args)
     opts = replace(opts, time_limit=None)
     os.makedirs(args.out, exist_ok=True)
@@ -240,6 +244,7 @@ def run(args: argparse.Namespace) -> int:
         opts=opts,
         time_limit=args.time_limit,
         seed=args.seed,
+        side=args.side,
     )
     print(write_tables(args.out, rows))
     if not args.no_figures:

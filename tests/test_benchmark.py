@@ -1,0 +1,44 @@
+"""``sb3-r2 benchmark``: the quick path end to end, resuming, and the paper's scoring of solver failures."""
+
+from __future__ import annotations
+
+import csv
+import os
+
+import pytest
+
+from sb3_r2.benchmark import score
+from sb3_r2.cli import main
+from sb3_r2.envs import Solution, load_solutions
+
+pytest.importorskip("ortools")
+
+
+def test_quick_benchmark_end_to_end_and_resume(tmp_path, capsys):
+    out = tmp_path / "bench"
+    argv = ["benchmark", "--quick", "--out", str(out), "--dims", "2", "--count", "2", "--methods", "lego", "ep", "cpsat", "r2"]
+    assert main(argv) == 0
+    table = capsys.readouterr().out
+    for m in ("lego", "ep", "cpsat", "r2"):
+        assert f"| 2D | 10 | {m} |" in table
+    rows = list(csv.DictReader(open(out / "results.csv")))
+    assert len(rows) == 4 * 2 and {r["method"] for r in rows} == {"lego", "ep", "cpsat", "r2"}
+    assert all(0 < float(r["reward"]) <= 1 for r in rows)
+    assert (out / "results.md").exists() and (out / "boxplot_2d.png").exists() and (out / "packings_2d.png").exists()
+    # --quick gives the time-limited methods a fixed 2 s, recorded in each solution
+    _, _, sols = load_solutions(out / "solutions" / "2d_10_cpsat.json")
+    assert all(s.extra["time_limit"] == 2.0 for s in sols)
+    # a finished cell is not recomputed
+    path = out / "solutions" / "2d_10_lego.json"
+    before = os.stat(path).st_mtime_ns
+    assert main(argv) == 0
+    assert os.stat(path).st_mtime_ns == before
+
+
+def test_infeasible_solver_results_score_zero():
+    import numpy as np
+
+    s = Solution("x", np.zeros((1, 2)), np.ones((1, 2)), 0.9, 1.0, {"feasible": False})
+    assert score(s) == 0.0
+    s.extra = {}
+    assert score(s) == 0.9
