@@ -118,7 +118,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sb3-r2", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="sb3-r2", description="Ranked Reward (R2) for bin packing: generate instances, solve them, train, benchmark."
+    )
     from sb3_r2 import __version__
 
     parser.add_argument("--version", action="version", version=f"sb3-r2 {__version__}")
