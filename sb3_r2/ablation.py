@@ -30,6 +30,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_r2.common.argtypes import percentile_or_none, positive_int
+
 __all__ = [
     "REWARD_BINS",
     "GameRewardRecorder",
@@ -182,7 +184,7 @@ def read_curves(path: str | os.PathLike) -> list[dict[str, Any]]:
     return rows
 
 
-def _check_positive_int(value: Any, name: str, low: int = 1) -> int:
+def _checkpositive_int(value: Any, name: str, low: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     return int(value)
@@ -242,16 +244,16 @@ def run_ablation(
     if dim not in (2, 3):
         raise ValueError(f"dim must be 2 or 3, got {dim!r}")
     settings = {
-        "total_timesteps": _check_positive_int(total_timesteps, "total_timesteps"),
-        "n_simulations": _check_positive_int(n_simulations, "n_simulations"),
-        "episodes_per_iteration": _check_positive_int(episodes_per_iteration, "episodes_per_iteration"),
-        "seed": _check_positive_int(seed, "seed", 0),
+        "total_timesteps": _checkpositive_int(total_timesteps, "total_timesteps"),
+        "n_simulations": _checkpositive_int(n_simulations, "n_simulations"),
+        "episodes_per_iteration": _checkpositive_int(episodes_per_iteration, "episodes_per_iteration"),
+        "seed": _checkpositive_int(seed, "seed", 0),
         "dim": dim,
-        "n_items": _check_positive_int(n_items, "n_items"),
-        "reward_buffer_size": _check_positive_int(reward_buffer_size, "reward_buffer_size"),
-        "replay_games": _check_positive_int(replay_games, "replay_games"),
-        "batch_size": _check_positive_int(batch_size, "batch_size"),
-        "gradient_steps": _check_positive_int(gradient_steps, "gradient_steps", 0),
+        "n_items": _checkpositive_int(n_items, "n_items"),
+        "reward_buffer_size": _checkpositive_int(reward_buffer_size, "reward_buffer_size"),
+        "replay_games": _checkpositive_int(replay_games, "replay_games"),
+        "batch_size": _checkpositive_int(batch_size, "batch_size"),
+        "gradient_steps": _checkpositive_int(gradient_steps, "gradient_steps", 0),
         "learning_rate": float(learning_rate),
     }
     if not settings["learning_rate"] > 0:
@@ -370,38 +372,24 @@ def plot_reward_proportions(results: dict[str, list[dict[str, Any]]], path: str 
 
 
 # ---------------------------------------------------------------------- command line
-def _positive_int(text: str) -> int:
-    v = int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
-def _percentile_arg(text: str) -> float | None:
-    try:
-        return parse_percentile(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``sb3-r2 ablation``."""
     p.add_argument("--out", default="ablation-results", help="output folder (default: ablation-results)")
-    p.add_argument("--total-timesteps", type=_positive_int, default=20_000, help="moves per setting (default: 20000)")
-    p.add_argument("--simulations", type=_positive_int, default=32, help="MCTS simulations per move (default: 32)")
-    p.add_argument("--episodes-per-iteration", type=_positive_int, default=50, help="games per iteration (default: 50)")
+    p.add_argument("--total-timesteps", type=positive_int, default=20_000, help="moves per setting (default: 20000)")
+    p.add_argument("--simulations", type=positive_int, default=32, help="MCTS simulations per move (default: 32)")
+    p.add_argument("--episodes-per-iteration", type=positive_int, default=50, help="games per iteration (default: 50)")
     p.add_argument("--seed", type=int, default=0, help="seed of every setting (default: 0)")
     p.add_argument(
         "--percentiles",
-        type=_percentile_arg,
+        type=percentile_or_none,
         nargs="+",
         default=[None, 50.0, 75.0, 90.0],
         metavar="P",
         help="percentiles alpha, 'none' for Rank-Free (default: none 50 75 90)",
     )
     p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="2D (the paper's fig. 3) or 3D (default: 2)")
-    p.add_argument("--n-items", type=_positive_int, default=10, help="items per instance (default: 10)")
-    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default: 1)")
+    p.add_argument("--n-items", type=positive_int, default=10, help="items per instance (default: 10)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")
     p.add_argument("--no-figures", action="store_true", help="write the CSVs only")
     p.add_argument("--quick", action="store_true", help="tiny pipeline check (seconds): overrides the budget flags")
 

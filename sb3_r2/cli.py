@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from sb3_r2.baselines import METHODS, MissingDependencyError, SolveOptions, get_method
+from sb3_r2.common.argtypes import positive_int
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import check_packing, packing_reward
 from sb3_r2.envs.instances import InstanceFileError, InstanceSet, Solution, load_instances, save_instances, save_solutions
@@ -35,22 +36,15 @@ class CliError(Exception):
     """An error reported as one line on stderr, exit status 2."""
 
 
-def _positive_int(text: str) -> int:
-    v = int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
 def add_solve_options(p: argparse.ArgumentParser) -> None:
     """Flags of :class:`~sb3_r2.baselines.SolveOptions` (shared by ``solve`` and ``benchmark``)."""
     p.add_argument("--time-limit", type=float, default=None, help="seconds per instance (solvers, portfolios)")
-    p.add_argument("--workers", type=_positive_int, default=None, help="CPU workers for CP-SAT (default: all cores)")
+    p.add_argument("--workers", type=positive_int, default=None, help="CPU workers for CP-SAT (default: all cores)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    p.add_argument("--simulations", type=_positive_int, default=300, help="MCTS simulations per move (default: 300)")
+    p.add_argument("--simulations", type=positive_int, default=300, help="MCTS simulations per move (default: 300)")
     p.add_argument("--model", default=None, help="R2Zero model file (default: the shipped model for the env)")
-    p.add_argument("--starts", type=_positive_int, default=1, help="starts of multi-start heuristics (default: 1)")
-    p.add_argument("--beam", type=_positive_int, default=1, help="beam width of the ep heuristic (default: 1)")
+    p.add_argument("--starts", type=positive_int, default=1, help="starts of multi-start heuristics (default: 1)")
+    p.add_argument("--beam", type=positive_int, default=1, help="beam width of the ep heuristic (default: 1)")
     p.add_argument("--no-support", dest="support", action="store_false", help="drop the centre-of-gravity constraint")
 
 
@@ -130,9 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
         "generate", help="generate instances (appendix A)", description="Generate an instances file (appendix A)."
     )
     g.add_argument("--dim", type=int, choices=(2, 3), required=True)
-    g.add_argument("--n-items", type=_positive_int, required=True)
-    g.add_argument("--side", type=_positive_int, default=10, help="side of the square/cube cut into items (default: 10)")
-    g.add_argument("--count", type=_positive_int, default=100, help="number of instances (default: 100)")
+    g.add_argument("--n-items", type=positive_int, required=True)
+    g.add_argument("--side", type=positive_int, default=10, help="side of the square/cube cut into items (default: 10)")
+    g.add_argument("--count", type=positive_int, default=100, help="number of instances (default: 100)")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--out", required=True, help="instances file to write")
     g.set_defaults(func=_cmd_generate)

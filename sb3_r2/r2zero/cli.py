@@ -11,72 +11,49 @@ import argparse
 import os
 import time
 
+from sb3_r2.common.argtypes import non_negative_int, optional_float, percentile_or_none, positive_int
+
 __all__ = ["add_arguments", "run"]
-
-
-def _percentile(text: str) -> float | None:
-    if text.lower() in ("none", "free", "rank-free"):
-        return None
-    v = float(text)
-    if not 0 < v < 100:
-        raise argparse.ArgumentTypeError(f"must be in (0, 100) or 'none', got {text}")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    v = int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
-def _non_negative_int(text: str) -> int:
-    v = int(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
-    return v
-
-
-def _optional_float(text: str) -> float | None:
-    return None if text.lower() == "none" else float(text)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``sb3-r2 train``: the env, every :class:`~sb3_r2.r2zero.R2Zero` parameter, and I/O."""
     e = p.add_argument_group("environment")
     e.add_argument("--env", default="BinPack2D-v0", help="environment id (default: BinPack2D-v0)")
-    e.add_argument("--n-items", type=_positive_int, default=10, help="items per instance (default: 10)")
-    e.add_argument("--side", type=_positive_int, default=10, help="side of the square/cube cut into items (default: 10)")
+    e.add_argument("--n-items", type=positive_int, default=10, help="items per instance (default: 10)")
+    e.add_argument("--side", type=positive_int, default=10, help="side of the square/cube cut into items (default: 10)")
     a = p.add_argument_group("R2Zero (paper defaults, sec. 5)")
-    a.add_argument("--total-timesteps", type=_positive_int, required=True, help="moves to play in total")
-    a.add_argument("--percentile", type=_percentile, default=75.0, help="ranking percentile alpha, or 'none' (default: 75)")
-    a.add_argument("--max-reward", type=_optional_float, default=1.0, help="return that always ranks +1, or 'none' (1)")
-    a.add_argument("--simulations", type=_positive_int, default=300, help="MCTS simulations per move (default: 300)")
-    a.add_argument("--episodes-per-iteration", type=_positive_int, default=50, help="games per iteration (default: 50)")
-    a.add_argument("--reward-buffer-size", type=_positive_int, default=250, help="ranked-reward buffer size (default: 250)")
-    a.add_argument("--replay-games", type=_positive_int, default=500, help="games kept in the replay D (default: 500)")
-    a.add_argument("--batch-size", type=_positive_int, default=32, help="mini-batch size (default: 32)")
-    a.add_argument("--gradient-steps", type=_non_negative_int, default=50, help="Adam steps per iteration (default: 50)")
+    a.add_argument("--total-timesteps", type=positive_int, required=True, help="moves to play in total")
+    a.add_argument(
+        "--percentile", type=percentile_or_none, default=75.0, help="ranking percentile alpha, or 'none' (default: 75)"
+    )
+    a.add_argument("--max-reward", type=optional_float, default=1.0, help="return that always ranks +1, or 'none' (1)")
+    a.add_argument("--simulations", type=positive_int, default=300, help="MCTS simulations per move (default: 300)")
+    a.add_argument("--episodes-per-iteration", type=positive_int, default=50, help="games per iteration (default: 50)")
+    a.add_argument("--reward-buffer-size", type=positive_int, default=250, help="ranked-reward buffer size (default: 250)")
+    a.add_argument("--replay-games", type=positive_int, default=500, help="games kept in the replay D (default: 500)")
+    a.add_argument("--batch-size", type=positive_int, default=32, help="mini-batch size (default: 32)")
+    a.add_argument("--gradient-steps", type=non_negative_int, default=50, help="Adam steps per iteration (default: 50)")
     a.add_argument("--learning-rate", type=float, default=1e-3, help="Adam learning rate (default: 1e-3)")
     a.add_argument("--c-puct", type=float, default=1.25, help="PUCT exploration constant (default: 1.25)")
     a.add_argument("--dirichlet-alpha", type=float, default=0.3, help="root Dirichlet noise concentration (default: 0.3)")
     a.add_argument("--dirichlet-fraction", type=float, default=0.25, help="root noise weight, 0 = off (default: 0.25)")
     a.add_argument("--temperature", type=float, default=1.0, help="move sampling temperature, 0 = greedy (default: 1)")
-    a.add_argument("--n-parallel-games", type=_positive_int, default=50, help="games searched in lockstep (default: 50)")
+    a.add_argument("--n-parallel-games", type=positive_int, default=50, help="games searched in lockstep (default: 50)")
     a.add_argument("--value-loss-coef", type=float, default=1.0, help="weight of the value loss (default: 1)")
-    a.add_argument("--embed-dim", type=_positive_int, default=128, help="candidate embedding width (default: 128)")
-    a.add_argument("--n-layers", type=_positive_int, default=2, help="layers of the candidate MLP (default: 2)")
-    a.add_argument("--head-dim", type=_positive_int, default=128, help="hidden width of the heads (default: 128)")
+    a.add_argument("--embed-dim", type=positive_int, default=128, help="candidate embedding width (default: 128)")
+    a.add_argument("--n-layers", type=positive_int, default=2, help="layers of the candidate MLP (default: 2)")
+    a.add_argument("--head-dim", type=positive_int, default=128, help="hidden width of the heads (default: 128)")
     a.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     a.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda (default: auto)")
-    a.add_argument("--threads", type=_positive_int, default=1, help="torch CPU threads (default: 1; small batches)")
+    a.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads (default: 1; small batches)")
     o = p.add_argument_group("output")
     o.add_argument("--save", required=True, help="model file to write (.zip)")
     o.add_argument("--resume", default=None, help="continue training this saved model (its settings win)")
     o.add_argument("--save-replay", default=None, help="also pickle the replay D here")
-    o.add_argument("--checkpoint-freq", type=_non_negative_int, default=0, help="checkpoint every N moves (0: never)")
+    o.add_argument("--checkpoint-freq", type=non_negative_int, default=0, help="checkpoint every N moves (0: never)")
     o.add_argument("--tensorboard-log", default=None, help="tensorboard folder (default: runs/ with --wandb, else none)")
-    o.add_argument("--log-interval", type=_positive_int, default=1, help="dump logs every N iterations (default: 1)")
+    o.add_argument("--log-interval", type=positive_int, default=1, help="dump logs every N iterations (default: 1)")
     o.add_argument("--wandb", action="store_true", help="log to Weights & Biases (wandb.init(sync_tensorboard=True))")
     o.add_argument("--wandb-project", default="sb3-r2", help="wandb project (default: sb3-r2)")
     o.add_argument("--progress-bar", action="store_true", help="show a progress bar")

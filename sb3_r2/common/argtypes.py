@@ -1,0 +1,38 @@
+"""``argparse`` types shared by the ``sb3-r2`` sub-commands."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["non_negative_int", "optional_float", "percentile_or_none", "positive_int"]
+
+
+def positive_int(text: str) -> int:
+    v = int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def non_negative_int(text: str) -> int:
+    v = int(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
+def optional_float(text: str) -> float | None:
+    return None if text.lower() == "none" else float(text)
+
+
+def percentile_or_none(text: str) -> float | None:
+    """``"none"`` (also ``"free"``, ``"rank-free"``) for Rank-Free, else a percentile in (0, 100)."""
+    if text.strip().lower() in ("none", "free", "rank-free"):
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number in (0, 100) or 'none', got {text!r}") from None
+    if not 0 < v < 100:
+        raise argparse.ArgumentTypeError(f"must be in (0, 100) or 'none', got {text}")
+    return v
