@@ -23,6 +23,10 @@ for CP-SAT:
   but was measured to hurt badly (2D, 50 items: optimal in ~8 s without it, no packing at all in 20 s
   with it), as it fights the search and LNS, so it is left out.
 
+Measured with ``benchmarks/bench_cpsat.py`` (2 workers, generated instances of side 10, with support):
+2D is proved optimal in well under a second up to 30 items and in about 4 s at 50; 3D in about 0.5 s at
+10 items, while at 20 items the search usually stalls at a bin of cost 314 (reward 0.955) in 30 s.
+
 If CP-SAT finds no packing in time, the result is the hint when one was given (``extra["feasible"]``
 True, ``extra["source"] == "hint"``); otherwise it is the Lego heuristic's packing with
 ``extra["feasible"]`` **False**: a complete, checkable packing, but *not* a solver result. The paper
@@ -52,42 +56,42 @@ def _feasible_extents(items: np.ndarray, ub_cost: float | None = None) -> tuple[
     """Least cost, and least and greatest single extent, over integer bins that could hold the items.
 
     A bin qualifies when each extent is at least the largest smallest side of an item, its area/volume
-    is at least the items' total, and (with ``ub_cost``) its cost is at most ``ub_cost``. The cost is
-    symmetric in the extents, so one range serves every axis.
+    is at least the items' total, and its cost is at most ``ub_cost`` (default: the cost of the least
+    qualifying square/cube, so the least cost is always among those enumerated). The cost is symmetric
+    in the extents, so one range serves every axis.
+
+    :return: ``(least cost, least extent, greatest extent)``; when no bin qualifies, the least cost
+        exceeds ``ub_cost``.
     """
     items = np.asarray(items, dtype=np.int64)
     dim = items.shape[1]
     vol = int(np.prod(items, axis=1).sum())
     lo = int(items.min(axis=1).max())
     if ub_cost is None:
-        # a row of the items along one axis is a bin; nothing beyond it needs enumerating for the least cost
-        hi = max(lo, int(items.max(axis=1).sum()))
-    elif dim == 2:
-        hi = max(lo, int(ub_cost) - lo)
-    else:
-        hi = max(lo, (int(ub_cost) - lo * lo) // (2 * lo))
+        side = max(lo, math.isqrt(vol) if dim == 2 else round(vol ** (1 / 3)))
+        while side**dim < vol:
+            side += 1
+        ub_cost = 2 * side if dim == 2 else 3 * side * side
+    ub = math.floor(ub_cost + 1e-9)
+    # an extent beyond hi costs more than ub even with the others at their least
+    hi = max(lo, ub - lo if dim == 2 else (ub - lo * lo) // (2 * lo))
     e = np.arange(lo, hi + 1, dtype=np.int64)
     if dim == 2:
-        other = np.maximum(lo, -(-vol // e))
+        other = np.maximum(lo, -(-vol // e))  # least other extent for each extent e
         cost = e + other
-        ok = cost <= ub_cost if ub_cost is not None else np.ones_like(cost, dtype=bool)
+        ok = cost <= ub
         if not ok.any():
             return int(cost.min()), lo, lo
-        # the other extent may take any value from its least up to what the cost allows
-        top = int((ub_cost - e[ok]).max()) if ub_cost is not None else hi
-        return int(cost.min()), int(min(e[ok].min(), other[ok].min())), int(max(e[ok].max(), top))
+        return int(cost.min()), int(min(e[ok].min(), other[ok].min())), int(max(e[ok].max(), (ub - e[ok]).max()))
     a, b = np.meshgrid(e, e, indexing="ij")
     ab = a * b
-    c = np.maximum(lo, -(-vol // ab))
+    c = np.maximum(lo, -(-vol // ab))  # least third extent for each pair
     cost = ab + (a + b) * c
-    best = int(cost.min())
-    if ub_cost is None:
-        return best, lo, hi
-    ok = cost <= ub_cost
+    ok = cost <= ub
     if not ok.any():
-        return best, lo, lo
-    c_top = (int(ub_cost) - ab[ok]) // (a[ok] + b[ok])
-    return best, int(min(a[ok].min(), c[ok].min())), int(max(a[ok].max(), c_top.max()))
+        return int(cost.min()), lo, lo
+    c_top = (ub - ab[ok]) // (a[ok] + b[ok])
+    return int(cost.min()), int(min(a[ok].min(), c[ok].min())), int(max(a[ok].max(), c_top.max()))
 
 
 def cost_lower_bound(items: np.ndarray) -> int:
@@ -408,6 +412,8 @@ def solve_cpsat(
     prm.random_seed = int(seed)
     prm.max_time_in_seconds = max(0.05, time_limit - (time.perf_counter() - t0))
     status = solver.solve(mdl.model)
+    if status == cp_model.MODEL_INVALID:  # a bug in the model, never an answer about the instance
+        raise RuntimeError(f"CP-SAT rejected the model: {mdl.model.validate()}")
     found = status in (cp_model.OPTIMAL, cp_model.FEASIBLE)
     extra: dict[str, Any] = {
         "optimal": status == cp_model.OPTIMAL,
