@@ -17,10 +17,8 @@ th.set_num_threads(1)
 
 
 def _shipped(dim: int):
-    try:
-        return default_model_path(dim)
-    except FileNotFoundError:
-        pytest.skip(f"no shipped supervised {dim}D model")
+    # the models ship inside the package: a missing one is a packaging bug, not a reason to skip
+    return default_model_path(dim)
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -108,10 +106,7 @@ def test_r2_cpsat_feasible_and_never_worse_than_r2(dim, n):
     pytest.importorskip("ortools")
     from sb3_r2.r2zero.solve import default_model_path as r2_model
 
-    try:
-        r2_model(dim)
-    except FileNotFoundError:
-        pytest.skip(f"no shipped R2Zero {dim}D model")
+    r2_model(dim)  # raises if the shipped model is missing
     items = generate(dim, n, 10, 11)
     opts = SolveOptions(time_limit=2.0, simulations=8, workers=1, seed=0)
     r2 = get_method("r2")(items, dim, opts)
