@@ -46,14 +46,14 @@ def default_model_path(dim: int) -> Path:
 
 
 @functools.lru_cache(maxsize=4)
-def _load(path: str):
+def _load(path: str, mtime_ns: int):  # the file's mtime is part of the key: a model re-saved in place is re-read
     from sb3_r2.r2zero.r2zero import R2Zero
 
     return R2Zero.load(path, device="cpu")
 
 
 def load_model(model: str | None, dim: int):
-    """The R2Zero model at ``model`` (default: the shipped one for ``dim``), cached per process.
+    """The R2Zero model at ``model`` (default: the shipped one for ``dim``), cached per process and file version.
 
     :raises FileNotFoundError: missing file.
     :raises ValueError: a model for another dimension.
@@ -61,7 +61,7 @@ def load_model(model: str | None, dim: int):
     path = default_model_path(dim) if model is None else Path(model)
     if not path.is_file():
         raise FileNotFoundError(f"R2Zero model {path} not found")
-    m = _load(str(path.resolve()))
+    m = _load(str(path.resolve()), path.stat().st_mtime_ns)
     f = m.observation_space["actions"].shape[1]
     if f != 3 * dim + 4:
         raise ValueError(f"model {path} is for {(f - 4) // 3}D instances, not {dim}D")
