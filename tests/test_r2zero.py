@@ -354,3 +354,14 @@ def test_load_accepts_env_differing_only_in_unread_keys(tmp_path):
     loaded.learn(16)
     with pytest.raises(ValueError):
         R2Zero.load(tmp_path / "m.zip", env=gym.make("sb3_r2:BinPack2D-v0", n_items=5))
+
+
+def test_solve_is_not_capped_by_a_small_models_action_space():
+    """A model trained with a small K searches the full default candidate set of a larger instance."""
+    from sb3_r2.envs import check_packing, generate
+
+    model = R2Zero("SetPolicy", gym.make("BinPack3D-v0", n_items=3, max_candidates=8), seed=0, device="cpu")
+    items = generate(3, 12, 10, 0)
+    res = model.solve(items, n_simulations=8)
+    assert check_packing(items, res["positions"], res["sizes"]) == []
+    assert max(res["actions"]) >= 8  # an action the model's own K could not express

@@ -305,7 +305,8 @@ class R2Zero(BaseAlgorithm):
             self._network_evaluator(),
             self._terminal_value,
             n_trees=n_trees,
-            n_actions=int(self.action_space.n),
+            # the simulator's K, which may exceed the model's: the set network scores any number of candidates
+            n_actions=int(getattr(getattr(simulator, "action_space", None), "n", self.action_space.n)),
             c_puct=self.c_puct if c_puct is None else c_puct,
             dirichlet_alpha=self.dirichlet_alpha,
             dirichlet_fraction=self.dirichlet_fraction,
@@ -535,7 +536,7 @@ class R2Zero(BaseAlgorithm):
         :return: per game ``{"reward", "actions", "info"}`` (plus ``"positions"``, ``"sizes"`` for items);
             a list for a list of instances.
         """
-        from sb3_r2.envs.binpack import BinPackEnv  # local: keeps the algorithm importable without the envs
+        from sb3_r2.envs.binpack import BinPackEnv, default_max_candidates  # local: algorithm importable without envs
 
         n_sim = self.n_simulations if n_simulations is None else _int_at_least(n_simulations, 1, "n_simulations")
         if hasattr(env_or_items, "step"):
@@ -549,7 +550,11 @@ class R2Zero(BaseAlgorithm):
         k, f = self.observation_space["actions"].shape
         if f != 3 * dim + 4:
             raise ValueError(f"this model was trained on {(f - 4) // 3}D instances, got {dim}D items")
-        env = BinPackEnv(dim=dim, n_items=max(len(x) for x in item_sets), support=support, max_candidates=k)
+        n_items = max(len(x) for x in item_sets)
+        # never prune harder than the env's default for this size: a 10-item model's K would cut large sets
+        env = BinPackEnv(
+            dim=dim, n_items=n_items, support=support, max_candidates=max(k, default_max_candidates(dim, n_items))
+        )
         states = []
         for items in item_sets:
             env.reset(options={"items": items})
