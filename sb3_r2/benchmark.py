@@ -27,7 +27,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from sb3_r2.baselines import METHODS, SolveOptions
+from sb3_r2.baselines import METHODS, SolveOptions, score
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.instances import InstanceSet, load_instances, load_solutions, save_instances, save_solutions
 
@@ -55,11 +55,6 @@ def test_set(out: str, dim: int, n: int, count: int, seed: int, side: int = 10) 
     inst = InstanceSet(dim, [generate(dim, n, side, rng) for _ in range(count)], [f"{dim}d-{n}-{k}" for k in range(count)])
     save_instances(path, inst)
     return inst
-
-
-def score(solution) -> float:
-    """The paper's scoring: a solver without a feasible packing in time gets 0."""
-    return 0.0 if solution.extra.get("feasible", True) is False else float(solution.reward)
 
 
 def run_benchmark(

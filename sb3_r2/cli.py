@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sb3_r2.baselines import METHODS, MissingDependencyError, SolveOptions, get_method
+from sb3_r2.baselines import METHODS, MissingDependencyError, SolveOptions, get_method, score
 from sb3_r2.common.argtypes import positive_int
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import check_packing, packing_reward
@@ -102,8 +102,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     opts = options_from_args(args)
     sols = solve_instances(instances, args.method, opts, progress=not args.quiet and len(instances) > 1)
     save_solutions(args.out, instances.dim, args.method, sols)
-    # the paper's scoring: no feasible packing found in time (a solver's fallback) counts as 0
-    rewards = np.array([0.0 if s.extra.get("feasible", True) is False else s.reward for s in sols])
+    rewards = np.array([score(s) for s in sols])
     secs = np.array([s.seconds for s in sols])
     print(
         f"{args.method}: mean reward {rewards.mean():.4f} (± {rewards.std():.4f}), "

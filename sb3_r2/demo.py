@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     import gymnasium as gym
     import torch as th
 
-    from sb3_r2.baselines import SolveOptions
+    from sb3_r2.baselines import SolveOptions, score
     from sb3_r2.cli import solve_instances
     from sb3_r2.envs import InstanceSet, generate, save_instances, save_solutions
     from sb3_r2.r2zero import R2Zero
@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     for label, method, o in runs:
         sols = solve_instances(inst, method, o)
         save_solutions(os.path.join(args.out, f"solutions_{method}_{len(lines)}.json"), args.dim, method, sols)
-        r = np.array([0.0 if s.extra.get("feasible", True) is False else s.reward for s in sols])
+        r = np.array([score(s) for s in sols])
         sec = np.mean([s.seconds for s in sols])
         lines.append(f"| {label} | {r.mean():.3f} (± {r.std():.3f}) | {100 * np.mean(r >= 1 - 1e-9):.0f} | {sec:.3f} |")
         print(lines[-1], flush=True)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["METHODS", "MissingDependencyError", "SolveOptions", "SolveResult", "get_method"]
+__all__ = ["METHODS", "MissingDependencyError", "SolveOptions", "SolveResult", "get_method", "play", "score"]
 
 
 @dataclass
@@ -53,6 +53,25 @@ class SolveResult:
     positions: np.ndarray
     sizes: np.ndarray
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+def score(solution: Any) -> float:
+    """The paper's scoring of a solution (a :class:`~sb3_r2.envs.instances.Solution`): a solver that found
+    no feasible packing in time (``extra["feasible"] is False``, its fallback packing) gets 0."""
+    return 0.0 if solution.extra.get("feasible", True) is False else float(solution.reward)
+
+
+def play(env: Any, items: np.ndarray, choose: Callable[[dict[str, np.ndarray]], int]) -> tuple[np.ndarray, np.ndarray, float]:
+    """Play one episode of ``items`` in ``env`` (a ``BinPackEnv``), ``choose(obs)`` picking every move.
+
+    :return: ``(positions, sizes, reward)`` of the final packing.
+    """
+    obs, _ = env.reset(options={"items": items})
+    done, reward = False, 0.0
+    while not done:
+        obs, reward, done, _, _ = env.step(choose(obs))
+    pos, size = env.packing()
+    return pos, size, float(reward)
 
 
 class MissingDependencyError(ImportError):

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sb3_r2.baselines import SolveOptions, SolveResult
+from sb3_r2.baselines import SolveOptions, SolveResult, play
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.geometry import bin_cost, from_internal
 
@@ -44,9 +44,5 @@ def lego_action(env: BinPackEnv) -> int:
 
 def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     env = BinPackEnv(dim=dim, n_items=len(items), support=opts.support, max_candidates=100_000)
-    env.reset(options={"items": items})
-    done = False
-    while not done:
-        _, _, done, _, _ = env.step(lego_action(env))
-    pos, size = env.packing()
+    pos, size, _ = play(env, items, lambda obs: lego_action(env))
     return SolveResult(pos, size)

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from sb3_r2.baselines import SolveOptions, SolveResult
+from sb3_r2.baselines import SolveOptions, SolveResult, play
 from sb3_r2.baselines.replay import action_for
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.generator import generate
@@ -217,16 +217,14 @@ def greedy_packing(model, items: np.ndarray, dim: int, *, support: bool = True) 
     """
     items = np.asarray(items)
     env = BinPackEnv(dim=dim, n_items=len(items), support=support)
-    obs, _ = env.reset(options={"items": items})
     net = model.policy.net
-    done, reward = False, 0.0
-    while not done:
+
+    def choose(obs: dict[str, np.ndarray]) -> int:
         m = int(obs["action_mask"].sum())
-        actions = th.as_tensor(obs["actions"][None, :m])
-        logits, _ = net(actions, th.ones((1, m), dtype=th.bool))
-        obs, reward, done, _, _ = env.step(int(logits[0].argmax()))
-    pos, size = env.packing()
-    return pos, size, float(reward)
+        logits, _ = net(th.as_tensor(obs["actions"][None, :m]), th.ones((1, m), dtype=th.bool))
+        return int(logits[0].argmax())
+
+    return play(env, items, choose)
 
 
 def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:

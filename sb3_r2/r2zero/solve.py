@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
-from sb3_r2.baselines import SolveOptions, SolveResult
+from sb3_r2.baselines import SolveOptions, SolveResult, play
 from sb3_r2.common.mcts import BatchedMCTS, random_rollout_evaluator
 from sb3_r2.envs.binpack import BinPackEnv
 
@@ -91,13 +91,8 @@ def solve_r2_net(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult
     """The network alone: masked argmax of the policy at every move."""
     model = load_model(opts.model, dim)
     env = BinPackEnv(dim=dim, n_items=len(items), support=opts.support, max_candidates=model.action_space.n)
-    obs, _ = env.reset(options={"items": items})
-    done = False
     with _one_thread():
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, _, done, _, _ = env.step(int(action))
-    pos, size = env.packing()
+        pos, size, _ = play(env, items, lambda obs: int(model.predict(obs, deterministic=True)[0]))
     return SolveResult(pos, size)
 
 
