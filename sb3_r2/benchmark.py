@@ -33,11 +33,15 @@ from sb3_r2.envs.instances import InstanceSet, load_instances, load_solutions, s
 
 __all__ = ["add_arguments", "run", "run_benchmark"]
 
-DEFAULT_METHODS = ["random", "lego", "ep", "rectpack", "mcts", "r2-net", "r2", "cpsat", "ep-cpsat", "r2-cpsat"]
+DEFAULT_METHODS = ["random", "lego", "supervised", "ep", "rectpack", "mcts", "r2-net", "r2", "cpsat", "ep-cpsat", "r2-cpsat"]
+#: methods that read an R2Zero model: they use the cell's trained model (see ``train_budget``)
+USES_R2_MODEL = {"r2", "r2-net", "r2-cpsat"}
+#: items per instance of the shipped R2Zero models (``sb3_r2/models/binpack{d}d_10.zip``)
+SHIPPED_SIZE = 10
 TIME_LIMITED = {"cpsat", "ep-cpsat", "r2-cpsat", "rectpack"}
 TWO_D_ONLY = {"rectpack"}
-FULL = dict(dims=[2, 3], sizes=[10, 20, 30, 50], count=100, simulations=300, time_limit="match-r2")
-QUICK = dict(dims=[2, 3], sizes=[10], count=5, simulations=32, time_limit="2")
+FULL = dict(dims=[2, 3], sizes=[10, 20, 30, 50], count=100, simulations=300, time_limit="match-r2", train_budget=1200.0)
+QUICK = dict(dims=[2, 3], sizes=[10], count=5, simulations=32, time_limit="2", train_budget=0.0)
 
 
 def _cell_seed(seed: int, dim: int, n: int) -> int:
@@ -68,9 +72,20 @@ def run_benchmark(
     time_limit: str | None,
     seed: int = 0,
     side: int = 10,
+    train_budget: float = 0.0,
+    train_clock: str = "cpu",
+    train_simulations: int = 32,
     progress: bool = True,
 ) -> list[dict]:
-    """Run (or resume) every cell and return the per-instance rows."""
+    """Run (or resume) every cell and return the per-instance rows.
+
+    :param train_budget: seconds of ``train_clock`` to train an R2Zero model for each size other than the
+        shipped models' (warm-started from them, :func:`sb3_r2.r2zero.sizes.train_for_size`), used by
+        ``r2``, ``r2-net`` and ``r2-cpsat`` on that size's cells; 0 reuses the shipped model at every size.
+        Ignored when ``opts.model`` names a model. Models and their records go to ``out/models/``.
+    :param train_clock: ``"cpu"`` or ``"wall"``.
+    :param train_simulations: simulations per self-play move while training.
+    """
     from sb3_r2.cli import solve_instances
 
     rows: list[dict] = []
@@ -78,12 +93,16 @@ def run_benchmark(
         for n in sizes:
             inst = test_set(out, dim, n, count, seed, side)
             r2_seconds = None
+            model_opts = opts
+            if opts.model is None and train_budget > 0 and n != SHIPPED_SIZE and USES_R2_MODEL & set(methods):
+                model = cell_model(out, dim, n, train_budget, train_clock, train_simulations, seed, side)
+                model_opts = replace(opts, model=model)
             for method in methods:
                 if dim == 3 and method in TWO_D_ONLY:
                     continue
                 path = os.path.join(out, "solutions", f"{dim}d_{n}_{method}.json")
                 if not os.path.exists(path):
-                    cell_opts = opts
+                    cell_opts = model_opts if method in USES_R2_MODEL else opts
                     if method in TIME_LIMITED and time_limit is not None:
                         if time_limit == "match-r2":
                             limit = r2_seconds if r2_seconds is not None else 10.0
@@ -111,6 +130,52 @@ def run_benchmark(
                         }
                     )
     return rows
+
+
+def cell_model(out: str, dim: int, n: int, budget: float, clock: str, simulations: int, seed: int, side: int) -> str:
+    """Train (or resume, or reuse) the R2Zero model for ``dim``-D instances of ``n`` items; its path."""
+    from sb3_r2.r2zero.sizes import train_for_size
+
+    path = os.path.join(out, "models", f"{dim}d_{n}.zip")
+    t0 = time.perf_counter()
+    rec = train_for_size(
+        path, dim=dim, n_items=n, budget_s=budget, clock=clock, n_simulations=simulations, side=side, seed=seed
+    )
+    if rec["budget_s"] != budget or rec["clock"] != clock:
+        print(
+            f"{dim}D-{n}: reusing {path}, trained with a budget of {rec['budget_s']:.0f} {rec['clock']} s "
+            f"(not {budget:.0f} {clock} s); delete it to retrain",
+            file=sys.stderr,
+        )
+    if time.perf_counter() - t0 > 1:
+        done = f"{rec['moves']} moves, {rec['games']} games in {rec['spent_s']:.0f} {clock} s"
+        print(f"{dim}D-{n} model: {done}", file=sys.stderr)
+    return path
+
+
+def write_training_table(out: str) -> str:
+    """``out/training.md``: one line per model trained by :func:`cell_model` (empty string when none)."""
+    from sb3_r2.r2zero.sizes import read_record
+
+    folder = os.path.join(out, "models")
+    names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
+    names = [f for f in names if f.endswith(".zip") and ".partial" not in f]
+    recs = [r for r in (read_record(os.path.join(folder, f)) for f in names) if r is not None and r.get("done")]
+    if not recs:
+        return ""
+    lines = [
+        "| dim | items | budget | spent | wall s | moves | games | simulations | warm start |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in sorted(recs, key=lambda r: (r["dim"], r["n_items"])):
+        lines.append(
+            f"| {r['dim']}D | {r['n_items']} | {r['budget_s']:.0f} {r['clock']} s | {r['spent_s']:.0f} s | {r['wall_s']:.0f} "
+            f"| {r['moves']} | {r['games']} | {r['n_simulations']} | {os.path.basename(r['init'])} |"
+        )
+    table = "\n".join(lines) + "\n"
+    with open(os.path.join(out, "training.md"), "w") as f:
+        f.write(table)
+    return table
 
 
 def write_tables(out: str, rows: list[dict]) -> str:
@@ -198,6 +263,7 @@ def _packing_pictures(out: str, dim: int, n: int, methods: list[str]):
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from sb3_r2.cli import add_solve_options
+    from sb3_r2.common.argtypes import non_negative_float, positive_int
 
     p.add_argument("--out", default="benchmark-results", help="output folder (default: benchmark-results)")
     p.add_argument("--quick", action="store_true", help="small version: 5 instances of 2D/3D-10, 32 simulations, 2 s limits")
@@ -212,6 +278,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     # multi-start and beam for ep/ep-cpsat: the setting that reaches the strong figures in docs/results.md
     p.set_defaults(time_limit="match-r2", starts=16, beam=16)
     p.add_argument("--no-figures", action="store_true")
+    t = p.add_argument_group("per-size R2Zero models (r2, r2-net, r2-cpsat)")
+    t.add_argument(
+        "--train-budget",
+        type=non_negative_float,
+        default=FULL["train_budget"],
+        help="seconds to train a model for each size without a shipped one, warm-started from the 10-item model "
+        "(default: 1200; 0 reuses the 10-item model everywhere; ignored with --model)",
+    )
+    t.add_argument("--train-clock", choices=("cpu", "wall"), default="cpu", help="what --train-budget counts (default: cpu)")
+    t.add_argument("--train-simulations", type=positive_int, default=32, help="simulations per self-play move (default: 32)")
     # --time-limit accepts seconds or "match-r2" here
     for action in p._actions:
         if action.dest == "time_limit":
@@ -240,8 +316,14 @@ def run(args: argparse.Namespace) -> int:
         time_limit=args.time_limit,
         seed=args.seed,
         side=args.side,
+        train_budget=args.train_budget,
+        train_clock=args.train_clock,
+        train_simulations=args.train_simulations,
     )
     print(write_tables(args.out, rows))
+    training = write_training_table(args.out)
+    if training:
+        print(training)
     if not args.no_figures:
         for path in write_figures(args.out, rows, args.sizes, args.methods):
             print(f"wrote {path}")

@@ -365,3 +365,27 @@ def test_solve_is_not_capped_by_a_small_models_action_space():
     res = model.solve(items, n_simulations=8)
     assert check_packing(items, res["positions"], res["sizes"]) == []
     assert max(res["actions"]) >= 8  # an action the model's own K could not express
+
+
+def test_r2_net_is_not_capped_by_a_small_models_action_space(tmp_path, monkeypatch):
+    """``r2-net`` plays the network over the env's default candidates, not the model's K."""
+    from sb3_r2.baselines import SolveOptions
+    from sb3_r2.envs import check_packing, generate
+    from sb3_r2.envs.binpack import BinPackEnv
+    from sb3_r2.r2zero.solve import solve_r2_net
+
+    model = R2Zero("SetPolicy", gym.make("BinPack3D-v0", n_items=3, max_candidates=8), seed=0, device="cpu")
+    path = tmp_path / "k8.zip"
+    model.save(path)
+    items = generate(3, 12, 10, 0)
+    chosen: list[int] = []
+    step = BinPackEnv.step
+
+    def spy(self, action):
+        chosen.append(int(action))
+        return step(self, action)
+
+    monkeypatch.setattr(BinPackEnv, "step", spy)
+    res = solve_r2_net(items, 3, SolveOptions(model=str(path)))
+    assert check_packing(items, res.positions, res.sizes) == []
+    assert max(chosen) >= 8  # an action the model's own K could not express

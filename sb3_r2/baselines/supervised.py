@@ -219,9 +219,12 @@ def greedy_packing(model, items: np.ndarray, dim: int, *, support: bool = True) 
     env = BinPackEnv(dim=dim, n_items=len(items), support=support)
     net = model.policy.net
 
+    device = next(net.parameters()).device
+
+    @th.no_grad()
     def choose(obs: dict[str, np.ndarray]) -> int:
-        m = int(obs["action_mask"].sum())
-        logits, _ = net(th.as_tensor(obs["actions"][None, :m]), th.ones((1, m), dtype=th.bool))
+        m = int(obs["action_mask"].sum())  # the env packs the legal candidates first
+        logits, _ = net(th.as_tensor(obs["actions"][None, :m], device=device), th.ones((1, m), dtype=th.bool, device=device))
         return int(logits[0].argmax())
 
     return play(env, items, choose)

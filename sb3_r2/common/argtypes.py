@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["non_negative_int", "optional_float", "percentile_or_none", "positive_int"]
+__all__ = ["non_negative_float", "non_negative_int", "optional_float", "percentile_or_none", "positive_int"]
 
 
 def positive_int(text: str) -> int:
@@ -18,6 +18,16 @@ def non_negative_int(text: str) -> int:
     v = int(text)
     if v < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
+def non_negative_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}") from None
+    if not v >= 0:  # also rejects nan
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
     return v
 
 

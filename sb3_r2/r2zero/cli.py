@@ -8,10 +8,11 @@ sync). Ctrl-C stops training and still saves the model.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import time
 
-from sb3_r2.common.argtypes import non_negative_int, optional_float, percentile_or_none, positive_int
+from sb3_r2.common.argtypes import non_negative_float, non_negative_int, optional_float, percentile_or_none, positive_int
 
 __all__ = ["add_arguments", "run"]
 
@@ -50,6 +51,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     o = p.add_argument_group("output")
     o.add_argument("--save", required=True, help="model file to write (.zip)")
     o.add_argument("--resume", default=None, help="continue training this saved model (its settings win)")
+    o.add_argument(
+        "--init-model",
+        default=None,
+        help="start from the network of this model, e.g. one trained on another number of items (flags set the rest)",
+    )
+    o.add_argument(
+        "--time-budget", type=non_negative_float, default=0, help="also stop after this many seconds of training (0: none)"
+    )
+    o.add_argument("--budget-clock", choices=("cpu", "wall"), default="cpu", help="what --time-budget counts (default: cpu)")
     o.add_argument("--save-replay", default=None, help="also pickle the replay D here")
     o.add_argument("--checkpoint-freq", type=non_negative_int, default=0, help="checkpoint every N moves (0: never)")
     o.add_argument("--tensorboard-log", default=None, help="tensorboard folder (default: runs/ with --wandb, else none)")
@@ -68,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
     import sb3_r2  # noqa: F401
     from sb3_r2.r2zero import R2Zero
 
+    if args.resume and args.init_model:
+        raise ValueError("--resume and --init-model exclude each other: --resume continues a run, --init-model starts one")
     th.set_num_threads(args.threads)
     env_id = args.env if ":" in args.env else f"sb3_r2:{args.env}"
     env = gym.make(env_id, n_items=args.n_items, side=args.side)
@@ -83,11 +95,16 @@ def run(args: argparse.Namespace) -> int:
     if args.checkpoint_freq:
         folder = os.path.splitext(args.save)[0] + "_checkpoints"
         callbacks.append(CheckpointCallback(args.checkpoint_freq, folder, name_prefix="r2zero"))
+    if args.time_budget:
+        from sb3_r2.common.callbacks import StopTrainingOnTimeBudget
+
+        callbacks.append(StopTrainingOnTimeBudget(args.time_budget, clock=args.budget_clock, verbose=args.verbose))
     if args.resume:
         model = R2Zero.load(args.resume, env=env, device=args.device, tensorboard_log=tb, verbose=args.verbose)
     else:
-        model = R2Zero(
-            "SetPolicy",
+        warm = args.init_model is not None
+        build = functools.partial(R2Zero.warm_start, args.init_model) if warm else functools.partial(R2Zero, "SetPolicy")
+        model = build(
             env,
             learning_rate=args.learning_rate,
             episodes_per_iteration=args.episodes_per_iteration,

@@ -269,6 +269,54 @@ class R2Zero(BaseAlgorithm):
                 path.seek(0)
         return super().load(path, env=env, device=device, custom_objects=custom_objects, **kwargs)
 
+    @classmethod
+    def warm_start(
+        cls: type[SelfR2Zero],
+        path: str | pathlib.Path,
+        env: GymEnv,
+        *,
+        device: th.device | str = "auto",
+        **kwargs: Any,
+    ) -> SelfR2Zero:
+        """A new model for ``env`` that starts from the network of a model saved for another instance size.
+
+        The set network's weights do not depend on the number of candidates ``K`` or of items, so a model
+        trained on 10 items can seed training on 50 (the paper trains one network per size from scratch;
+        this is the cheaper curriculum). Network and Adam state come from ``path``, and so do the settings
+        unless ``kwargs`` override them; the ranked-reward buffer, the replay ``D`` and the counters start
+        empty, because returns at another size rank differently.
+
+        :param path: a file written by :meth:`save`.
+        :param env: the env to train on; its candidate features must match the saved model's
+            (same dimension).
+        :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``.
+        :param kwargs: constructor arguments that replace the saved settings (``seed``, ``n_simulations``...).
+        :raises ValueError: the env's candidates have other features than the saved model's.
+        """
+        import inspect
+
+        from stable_baselines3.common.save_util import load_from_zip_file
+
+        data, params, _ = load_from_zip_file(path, device="cpu")
+        if data is None or params is None or "policy" not in params:
+            raise ValueError(f"{path} is not a saved R2Zero model")
+        saved_f = data["observation_space"]["actions"].shape[1]
+        obs_space = env.observation_space
+        new_f = obs_space["actions"].shape[1] if isinstance(obs_space, spaces.Dict) and "actions" in obs_space.spaces else None
+        if new_f != saved_f:
+            raise ValueError(f"{path} scores candidates with {saved_f} features, the env's have {new_f}")
+        keep = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env", "device", "_init_setup_model"}
+        settings = {k: data[k] for k in keep if k in data and k not in {"tensorboard_log", "verbose", "seed"}}
+        settings.update(kwargs)
+        model = cls(data["policy_class"], env, device=device, **settings)
+        try:
+            model.policy.load_state_dict(params["policy"])
+        except RuntimeError as e:  # other layer sizes: torch lists every mismatch, the first line says enough
+            raise ValueError(f"the network in {path} has another architecture: {str(e).splitlines()[0]}") from None
+        if "policy.optimizer" in params:
+            model.policy.optimizer.load_state_dict(params["policy.optimizer"])
+        return model
+
     def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
         """Pickle the replay ``D`` to ``path``."""
         save_to_pkl(path, self.replay_buffer, self.verbose)

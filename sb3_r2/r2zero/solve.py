@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
-from sb3_r2.baselines import SolveOptions, SolveResult, play
+from sb3_r2.baselines import SolveOptions, SolveResult
 from sb3_r2.common.mcts import BatchedMCTS, random_rollout_evaluator
 from sb3_r2.envs.binpack import BinPackEnv
 
@@ -88,11 +88,13 @@ def solve_r2(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
 
 
 def solve_r2_net(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
-    """The network alone: masked argmax of the policy at every move."""
+    """The network alone: masked argmax of the policy at every move, over the env's default candidate set
+    for the instance size (the model's own ``K`` may be smaller: a 10-item model on 50 items)."""
+    from sb3_r2.baselines.supervised import greedy_packing
+
     model = load_model(opts.model, dim)
-    env = BinPackEnv(dim=dim, n_items=len(items), support=opts.support, max_candidates=model.action_space.n)
     with _one_thread():
-        pos, size, _ = play(env, items, lambda obs: int(model.predict(obs, deterministic=True)[0]))
+        pos, size, _ = greedy_packing(model, items, dim, support=opts.support)
     return SolveResult(pos, size)
 
 

@@ -1,0 +1,147 @@
+"""Per-size models: ``R2Zero.warm_start``, the time-budget callback, ``train_for_size`` and the benchmark using them."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import gymnasium as gym
+import pytest
+import torch as th
+
+from sb3_r2 import R2Zero
+from sb3_r2.cli import main
+from sb3_r2.common.callbacks import StopTrainingOnTimeBudget
+from sb3_r2.r2zero import sizes
+from sb3_r2.r2zero.sizes import read_record, train_for_size
+
+th.set_num_threads(1)
+
+TINY = {
+    "n_simulations": 2,
+    "episodes_per_iteration": 4,
+    "n_parallel_games": 4,
+    "gradient_steps": 2,
+    "batch_size": 8,
+    "policy_kwargs": {"embed_dim": 16, "head_dim": 16},
+}
+
+
+def _env(dim: int, n: int):
+    return gym.make(f"sb3_r2:BinPack{dim}D-v0", n_items=n)
+
+
+@pytest.fixture
+def tiny_model(tmp_path):
+    """A tiny 3D model trained briefly on 3 items and saved."""
+    model = R2Zero("SetPolicy", _env(3, 3), seed=0, device="cpu", **TINY)
+    model.learn(12)
+    path = tmp_path / "tiny3d_3.zip"
+    model.save(path)
+    return path, model
+
+
+def test_warm_start_copies_network_and_settings(tiny_model):
+    path, src = tiny_model
+    model = R2Zero.warm_start(path, _env(3, 6), device="cpu", n_simulations=3, seed=1)
+    assert model.observation_space["actions"].shape[0] > src.observation_space["actions"].shape[0]
+    for (k, a), (k2, b) in zip(src.policy.state_dict().items(), model.policy.state_dict().items()):
+        assert k == k2 and th.equal(a, b)
+    assert model.n_simulations == 3 and model.episodes_per_iteration == 4 and model.percentile == src.percentile
+    # a fresh start at the new size: no ranked rewards, no games, no moves
+    assert len(model.reward_buffer) == 0 and len(model.replay_buffer) == 0 and model.num_timesteps == 0
+    model.learn(8)
+    assert model.num_timesteps >= 8
+
+
+def test_warm_start_rejects_other_dimension_and_architecture(tiny_model):
+    path, _ = tiny_model
+    with pytest.raises(ValueError, match="features"):
+        R2Zero.warm_start(path, _env(2, 4), device="cpu")
+    with pytest.raises(ValueError, match="architecture"):
+        R2Zero.warm_start(path, _env(3, 4), device="cpu", policy_kwargs={"embed_dim": 8, "head_dim": 16})
+
+
+@pytest.mark.parametrize(
+    "kwargs, match", [({"seconds": 0}, "> 0"), ({"seconds": math.nan}, "> 0"), ({"seconds": 1, "clock": "sun"}, "clock")]
+)
+def test_time_budget_rejects_bad_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        StopTrainingOnTimeBudget(**kwargs)
+
+
+def test_time_budget_stops_learn(tiny_model):
+    _, model = tiny_model
+    model.learn(10**9, callback=StopTrainingOnTimeBudget(1.0, spent=1.0))
+    assert model.num_timesteps == 1  # the budget was spent already: the first move stops it
+    budget = StopTrainingOnTimeBudget(0.5, clock="wall")
+    model.learn(10**9, callback=budget)
+    assert 0.5 <= budget.spent < 30 and 1 < model.num_timesteps < 10**9
+
+
+def test_train_for_size_resumes_after_interruption(tiny_model, tmp_path, monkeypatch):
+    init, _ = tiny_model
+    target = tmp_path / "models" / "3d_5.zip"
+    calls = {"n": 0}
+    original = sizes._Checkpoint._on_rollout_start
+
+    def interrupt_after_two_checkpoints(self):
+        original(self)
+        calls["n"] += 1
+        if calls["n"] == 3:  # the first call only skips; two checkpoints are on disk
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(sizes._Checkpoint, "_on_rollout_start", interrupt_after_two_checkpoints)
+    kwargs = dict(dim=3, n_items=5, budget_s=600, clock="wall", init=init)
+    with pytest.raises(KeyboardInterrupt):
+        train_for_size(target, **kwargs)
+    rec = read_record(target)
+    assert not target.exists() and rec is not None and not rec["done"]
+    assert (tmp_path / "models" / "3d_5.partial.zip").exists() and (tmp_path / "models" / "3d_5.partial.replay.pkl").exists()
+    assert rec["moves"] > 0 and 0 < rec["spent_s"] < 600
+    monkeypatch.undo()
+
+    # resumed with a budget that is nearly used up: continues from the checkpoint and stops at once
+    kwargs["budget_s"] = rec["spent_s"] + 0.5
+    done = train_for_size(target, **kwargs)
+    assert done["done"] and target.exists() and done["moves"] > rec["moves"] and done["spent_s"] >= kwargs["budget_s"]
+    assert not (tmp_path / "models" / "3d_5.partial.zip").exists()
+    assert R2Zero.load(target, device="cpu").observation_space["item_features"].shape[0] == 5
+    # finished: a third call trains nothing
+    assert train_for_size(target, **kwargs) == done
+
+
+def test_cli_train_init_model_and_time_budget(tiny_model, tmp_path, capsys):
+    init, _ = tiny_model
+    out = tmp_path / "m.zip"
+    argv = ["train", "--env", "BinPack3D-v0", "--n-items", "5", "--simulations", "2", "--episodes-per-iteration", "4"]
+    argv += ["--n-parallel-games", "4", "--gradient-steps", "1", "--embed-dim", "16", "--head-dim", "16", "--verbose", "0"]
+    argv += ["--total-timesteps", "1000000", "--init-model", str(init), "--time-budget", "1", "--budget-clock", "wall"]
+    assert main([*argv, "--save", str(out)]) == 0
+    model = R2Zero.load(out, device="cpu")
+    assert 0 < model.num_timesteps < 1_000_000
+    assert main([*argv, "--save", str(out), "--resume", str(out)]) == 2
+    assert "exclude each other" in capsys.readouterr().err
+
+
+def test_benchmark_trains_a_model_per_size(tiny_model, tmp_path, monkeypatch, capsys):
+    init, _ = tiny_model
+    # the shipped 3D model is the warm start by default; a tiny one keeps this test fast
+    monkeypatch.setattr("sb3_r2.r2zero.solve.default_model_path", lambda dim: init)
+    out = tmp_path / "bench"
+    argv = ["benchmark", "--out", str(out), "--dims", "3", "--sizes", "4", "--count", "2", "--methods", "lego", "r2", "r2-net"]
+    argv += ["--simulations", "2", "--train-budget", "1", "--train-clock", "wall", "--no-figures"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    rec = json.loads((out / "models" / "3d_4.json").read_text())
+    assert rec["done"] and rec["n_items"] == 4 and rec["budget_s"] == 1.0 and rec["init"] == str(init)
+    assert "| 3D | 4 |" in (out / "training.md").read_text() and "| 3D | 4 |" in printed
+    rows = list(csv.DictReader(open(out / "results.csv")))
+    assert {r["method"] for r in rows} == {"lego", "r2", "r2-net"} and len(rows) == 6
+    # the r2 methods read the cell's model: remove it and they fail, lego does not care
+    (out / "models" / "3d_4.zip").unlink()
+    (out / "solutions" / "3d_4_r2.json").unlink()
+    (out / "models" / "3d_4.json").unlink()
+    monkeypatch.setattr("sb3_r2.benchmark.cell_model", lambda *a: str(tmp_path / "missing.zip"))
+    assert main(argv) == 2
