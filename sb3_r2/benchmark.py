@@ -75,6 +75,7 @@ def run_benchmark(
     train_budget: float = 0.0,
     train_clock: str = "cpu",
     train_simulations: int = 32,
+    jobs: int = 1,
     progress: bool = True,
 ) -> list[dict]:
     """Run (or resume) every cell and return the per-instance rows.
@@ -85,6 +86,7 @@ def run_benchmark(
         Ignored when ``opts.model`` names a model. Models and their records go to ``out/models/``.
     :param train_clock: ``"cpu"`` or ``"wall"``.
     :param train_simulations: simulations per self-play move while training.
+    :param jobs: processes solving a cell's instances side by side (:func:`sb3_r2.cli.solve_instances`).
     """
     from sb3_r2.cli import solve_instances
 
@@ -110,7 +112,7 @@ def run_benchmark(
                             limit = float(time_limit)
                         cell_opts = replace(opts, time_limit=max(float(limit), 0.1))
                     t0 = time.perf_counter()
-                    sols = solve_instances(inst, method, cell_opts, progress=progress)
+                    sols = solve_instances(inst, method, cell_opts, progress=progress, jobs=jobs)
                     save_solutions(path, dim, method, sols)
                     if progress:
                         print(f"{dim}D-{n} {method}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
@@ -319,6 +321,7 @@ def run(args: argparse.Namespace) -> int:
         train_budget=args.train_budget,
         train_clock=args.train_clock,
         train_simulations=args.train_simulations,
+        jobs=args.jobs,
     )
     print(write_tables(args.out, rows))
     training = write_training_table(args.out)

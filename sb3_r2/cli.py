@@ -46,6 +46,9 @@ def add_solve_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--starts", type=positive_int, default=1, help="starts of multi-start heuristics (default: 1)")
     p.add_argument("--beam", type=positive_int, default=1, help="beam width of the ep heuristic (default: 1)")
     p.add_argument("--no-support", dest="support", action="store_false", help="drop the centre-of-gravity constraint")
+    p.add_argument(
+        "--jobs", type=positive_int, default=1, help="processes solving instances side by side (default: 1; see --workers)"
+    )
 
 
 def options_from_args(args: argparse.Namespace) -> SolveOptions:
@@ -61,27 +64,59 @@ def options_from_args(args: argparse.Namespace) -> SolveOptions:
     )
 
 
-def solve_instances(instances: InstanceSet, method: str, opts: SolveOptions, *, progress: bool = False) -> list[Solution]:
+def _solve_one(method: str, dim: int, opts: SolveOptions, iid: str, items: np.ndarray) -> Solution:
+    """Solve, time and check one instance (top level, so worker processes can run it)."""
+    solve = get_method(method)
+    t0 = time.perf_counter()
+    res = solve(np.asarray(items), dim, opts)
+    seconds = time.perf_counter() - t0
+    errors = check_packing(items, res.positions, res.sizes, support=opts.support)
+    if errors:
+        raise RuntimeError(f"method {method!r} produced an infeasible packing for instance {iid!r}: {errors[0]}")
+    reward = packing_reward(items, res.positions, res.sizes)
+    return Solution(iid, np.asarray(res.positions), np.asarray(res.sizes), reward, seconds, dict(res.extra))
+
+
+def solve_instances(
+    instances: InstanceSet, method: str, opts: SolveOptions, *, progress: bool = False, jobs: int = 1
+) -> list[Solution]:
     """Run ``method`` on every instance; every packing is checked for feasibility before it is returned.
 
+    :param jobs: worker processes solving instances side by side (1: in this process). Each instance is
+        still solved, and timed, on its own, and every method is deterministic per instance, so the
+        packings do not depend on ``jobs``; the times do when ``jobs`` (times CP-SAT's ``workers``)
+        exceeds the free cores.
     :raises RuntimeError: if a method returns an infeasible packing (a bug: never written to a file).
     """
-    solve = get_method(method)
-    out: list[Solution] = []
-    it = zip(instances.ids, instances.items)
+    get_method(method)  # an unknown method or a missing extra fails here, before any process starts
+    n = len(instances)
+    bar = None
     if progress:
         from tqdm import tqdm
 
-        it = tqdm(it, total=len(instances), desc=method, unit="inst", file=sys.stderr)
-    for iid, items in it:
-        t0 = time.perf_counter()
-        res = solve(np.asarray(items), instances.dim, opts)
-        seconds = time.perf_counter() - t0
-        errors = check_packing(items, res.positions, res.sizes, support=opts.support)
-        if errors:
-            raise RuntimeError(f"method {method!r} produced an infeasible packing for instance {iid!r}: {errors[0]}")
-        reward = packing_reward(items, res.positions, res.sizes)
-        out.append(Solution(iid, np.asarray(res.positions), np.asarray(res.sizes), reward, seconds, dict(res.extra)))
+        bar = tqdm(total=n, desc=method, unit="inst", file=sys.stderr)
+    out: list[Solution] = []
+    try:
+        if jobs <= 1 or n <= 1:
+            for iid, items in zip(instances.ids, instances.items):
+                out.append(_solve_one(method, instances.dim, opts, iid, items))
+                if bar is not None:
+                    bar.update()
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            # spawn: torch and OpenMP do not survive fork in a process that has used them
+            with ProcessPoolExecutor(max_workers=min(jobs, n), mp_context=mp.get_context("spawn")) as pool:
+                args = zip(instances.ids, instances.items)
+                futures = [pool.submit(_solve_one, method, instances.dim, opts, iid, items) for iid, items in args]
+                for f in futures:
+                    out.append(f.result())
+                    if bar is not None:
+                        bar.update()
+    finally:
+        if bar is not None:
+            bar.close()
     return out
 
 
@@ -100,7 +135,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 def _cmd_solve(args: argparse.Namespace) -> int:
     instances = load_instances(args.instances)
     opts = options_from_args(args)
-    sols = solve_instances(instances, args.method, opts, progress=not args.quiet and len(instances) > 1)
+    sols = solve_instances(instances, args.method, opts, progress=not args.quiet and len(instances) > 1, jobs=args.jobs)
     save_solutions(args.out, instances.dim, args.method, sols)
     rewards = np.array([score(s) for s in sols])
     secs = np.array([s.seconds for s in sols])

@@ -72,3 +72,16 @@ def test_lego_matches_the_papers_reading():
             r = lego(items, dim, SolveOptions())
             rewards.append(packing_reward(items, r.positions, r.sizes))
         assert lo < np.mean(rewards) < hi
+
+
+def test_jobs_give_the_same_packings(tmp_path, instances_file):
+    """``--jobs 2`` solves in worker processes; the packings (mcts: seeded per instance) are those of one process."""
+    sols = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"mcts{jobs}.json"
+        argv = ["solve", "--method", "mcts", "--simulations", "8", "--instances", str(instances_file), "--out", str(out)]
+        assert main([*argv, "--quiet", "--jobs", str(jobs)]) == 0
+        sols[jobs] = load_solutions(out)[2]
+    assert [s.id for s in sols[2]] == load_instances(instances_file).ids
+    for a, b in zip(sols[1], sols[2]):
+        assert np.array_equal(a.positions, b.positions) and np.array_equal(a.sizes, b.sizes) and a.reward == b.reward
