@@ -51,7 +51,8 @@ def run(dim: int, n_items: int, count: int, time_limit: float, workers: int, see
         reward = packing_reward(items, res.positions, res.sizes) if feasible else 0.0
         rows.append((reward, bool(res.extra["optimal"]), seconds, cpu))
         print(
-            f"  {dim}D n={n_items} #{k}: reward {reward:.4f} {res.extra['status']:<10} {seconds:6.2f} s  cpu {cpu:6.2f} s",
+            f"  {dim}D n={n_items} #{k}: reward {reward:.4f} {res.extra['status']:<10} {seconds:6.2f} s  cpu {cpu:6.2f} s"
+            f"  ({res.extra.get('phase', '?')})",
             flush=True,
         )
     mean = np.array(rows, dtype=np.float64).mean(axis=0)

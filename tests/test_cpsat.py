@@ -14,7 +14,17 @@ from hypothesis import strategies as st
 from ortools.sat.python import cp_model
 
 from sb3_r2.baselines import MissingDependencyError, SolveOptions, get_method, lego
-from sb3_r2.baselines.cpsat import _build, _cost, _feasible_extents, _hint, cost_lower_bound, solve, solve_cpsat
+from sb3_r2.baselines.cpsat import (
+    _build,
+    _build_fixed,
+    _cost,
+    _feasible_extents,
+    _hint,
+    _least_cost_bins,
+    cost_lower_bound,
+    solve,
+    solve_cpsat,
+)
 from sb3_r2.cli import main
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import bin_cost, check_packing, ideal_cost, packing_reward
@@ -268,3 +278,78 @@ def test_extent_bounds_match_brute_force(dim, n_items, seed):
     best, lo, hi = _naive_extents(items, ub)
     assert _feasible_extents(items, ub) == (best, lo, hi)
     assert cost_lower_bound(items) == best
+
+
+def fixed_accepts(items, positions, sizes, ext, *, support: bool) -> bool:
+    """Whether the fixed-bin model (no symmetry breaking) admits this exact packing in a bin of extents ``ext``."""
+    fx = _build_fixed(np.asarray(items), ext, support, symmetry=False)
+    if fx is None:
+        return False
+    for i in range(len(items)):
+        for a in range(len(ext)):
+            fx.model.add(fx.pos[i][a] == int(positions[i][a]))
+            fx.model.add(fx.size[i][a] == int(sizes[i][a]))
+    solver = cp_model.CpSolver()
+    solver.parameters.num_workers = 1
+    solver.parameters.max_time_in_seconds = 20.0
+    status = solver.solve(fx.model)
+    assert status != cp_model.UNKNOWN, "a fixed packing must be decided quickly"
+    return status in (cp_model.OPTIMAL, cp_model.FEASIBLE)
+
+
+@settings(max_examples=60, deadline=None)
+@given(dim=st.sampled_from([2, 3]), n=st.integers(1, 4), seed=st.integers(0, 2**32 - 1), support=st.booleans())
+def test_fixed_bin_model_admits_exactly_the_packings_the_checker_accepts(dim, n, seed, support):
+    items, positions, sizes = _random_packing(np.random.default_rng(seed), dim, n)
+    ext = tuple(int(v) for v in (positions + sizes).max(axis=0))
+    expected = check_packing(items, positions, sizes, support=support) == []
+    assert fixed_accepts(items, positions, sizes, ext, support=support) == expected
+    # one unit less along any axis and the packing no longer fits
+    for a in range(dim):
+        smaller = tuple(v - (k == a) for k, v in enumerate(ext))
+        assert not fixed_accepts(items, positions, sizes, smaller, support=support)
+
+
+@pytest.mark.parametrize(("n_items", "seed", "support"), [(10, 0, True), (12, 1, True), (10, 2, False)])
+def test_fixed_bin_phase_finds_the_ideal_packing_and_marks_it_optimal(n_items, seed, support):
+    items = generate(3, n_items, 10, seed)
+    least, bins = _least_cost_bins(items, support)
+    assert least == 300 and bins == [(10, 10, 10)]
+    res = solve_cpsat(items, 3, time_limit=30.0, workers=2, support=support)
+    assert check_packing(items, res.positions, res.sizes, support=support) == []
+    assert packing_reward(items, res.positions, res.sizes) == 1.0
+    assert res.extra["phase"] == "fixed-bin" and res.extra["optimal"] is True and res.extra["status"] == "OPTIMAL"
+    assert res.extra["objective"] == res.extra["bound"] == 300.0
+    assert res.extra["feasible"] is True and res.extra["source"] == "cpsat"
+
+
+@pytest.mark.parametrize("support", [True, False])
+def test_least_cost_bins_are_one_per_symmetry_class(support):
+    items = np.array([[1, 1, 1]] * 12)  # volume 12: cost 16 for 3x2x2 and its permutations
+    least, bins = _least_cost_bins(items, support)
+    # the horizontal axes may be swapped; without support every axis permutation is a symmetry
+    assert least == 16 == cost_lower_bound(items)
+    assert bins == ([(2, 2, 3), (3, 2, 2)] if support else [(3, 2, 2)])
+
+
+def test_bins_proved_infeasible_raise_the_bound_and_the_optimum_is_proved():
+    # volume 8, but the 3-long bar fits no 2x2x2 cube: the fixed-bin model proves that bin infeasible
+    items = np.array([[3, 1, 1], [1, 1, 1], [1, 1, 1], [1, 1, 1], [1, 1, 1], [1, 1, 1]])
+    least, bins = _least_cost_bins(items, True)
+    assert (least, bins) == (12, [(2, 2, 2)])
+    assert _build_fixed(items, (2, 2, 2), True) is None
+    res = solve_cpsat(items, 3, time_limit=20.0, workers=1)
+    assert check_packing(items, res.positions, res.sizes) == []
+    assert res.extra["optimal"] is True and res.extra["status"] == "OPTIMAL"
+    # 4x2x1 holds them exactly: every cheaper bin is proved infeasible, the last one by enumeration
+    assert 12 < res.extra["bound"] == res.extra["objective"] == 14.0
+
+
+def test_ladder_of_cheaper_bins_improves_on_the_heuristic_and_stays_feasible():
+    # 3D, 20 items, little time: the cube is rarely found this fast, a roomier bin is
+    items = generate(3, 20, 10, 11)
+    lego_cost = _cost(*lego_packing(items, 3))
+    res = solve_cpsat(items, 3, time_limit=4.0, workers=2)
+    assert check_packing(items, res.positions, res.sizes) == []
+    assert res.extra["feasible"] is True and res.extra["source"] == "cpsat"
+    assert res.extra["bound"] <= res.extra["objective"] == _cost(res.positions, res.sizes) < lego_cost

@@ -23,9 +23,31 @@ for CP-SAT:
   but was measured to hurt badly (2D, 50 items: optimal in ~8 s without it, no packing at all in 20 s
   with it), as it fights the search and LNS, so it is left out.
 
-Measured with ``benchmarks/bench_cpsat.py`` (2 workers, generated instances of side 10, with support):
-2D is proved optimal in well under a second up to 30 items and in about 4 s at 50; 3D in about 0.5 s at
-10 items, while at 20 items the search usually stalls at a bin of cost 314 (reward 0.955) in 30 s.
+In 3D this optimisation model is weak (the products of the extents propagate poorly: at 20 items it
+stalled at a bin of cost 314, reward 0.955, or worse, in 30 s), so it runs last. First comes *bin
+enumeration*: a bin of fixed extents turns the problem into a feasibility model with no multiplication and
+fixed domains (:func:`_build_fixed`: same constraints, only the rotations that fit, constant cumulative
+capacities, stronger symmetry breaking), which CP-SAT solves far more easily. The candidate bins
+(:func:`_bins`: one per symmetry class, volume at least the items') are tried in this order, each with a
+share of the time limit: (1) the least-cost bins (up to ``FIXED_BIN_SHARE``): a packing there is optimal
+and returned at once; (2) a roomy bin (the cheapest with 10 % spare volume, else 30 %, ...) for a first
+packing; (3) ever cheaper bins, roomiest first, each for ``LADDER_STEP`` of the time, until
+``LADDER_END``. Bins proved infeasible raise the lower bound (the cheapest bin not proved infeasible);
+when it meets the best packing's cost that packing is optimal. The optimisation model then gets the rest
+of the time with the best packing as its complete hint (in 3D without one, the Lego packing) and that
+lower bound. 2D keeps the optimisation model alone, which is already strong there.
+
+Measured with ``benchmarks/bench_cpsat.py`` (2 workers, generated instances of side 10, 5 per size, time
+limit 30 s, ``nice -n 10`` on a 2-core machine shared with other jobs at load 5-8, so CP-SAT got about
+0.65 of a core: ``mean cpu s`` is the fairer figure), with support:
+2D is proved optimal at 10/20/30/50 items in 0.15/0.6/1.0/8 s (0.1/0.4/0.65/5.3 CPU s; the 2D model is
+unchanged, about 4 s at 50 items on an idle machine); 3D at 10 items in 0.2 s (0.15 CPU s), by the first
+fixed bin. 3D at 20 items: 1 of 5 proved optimal (in 2 s), the other 4 at cost 314 (reward 0.955), mean
+0.964, 24 s (15.6 CPU s); before the bin enumeration 0 of 5 and mean 0.942 (0.89-0.955). Without support,
+3D at 50 items: mean 0.90 (0.85-0.94, none optimal), 30 s (19.9 CPU s); a first version that tried only
+the cube (10 s) and then the optimisation model reached 0.81 (0.74-0.89) there.
+Command: ``nice -n 10 python benchmarks/bench_cpsat.py --dim 3 --n-items 20 --count 5 --time-limit 30
+--workers 2`` (``--dim 2 --n-items 10 20 30 50``, ``--no-support``).
 
 If CP-SAT finds no packing in time, the result is the hint when one was given (``extra["feasible"]``
 True, ``extra["source"] == "hint"``); otherwise it is the Lego heuristic's packing with
@@ -50,6 +72,10 @@ from sb3_r2.envs.geometry import bin_cost, check_packing, orientations
 __all__ = ["DEFAULT_TIME_LIMIT", "cost_lower_bound", "solve", "solve_cpsat"]
 
 DEFAULT_TIME_LIMIT = 10.0
+FIXED_BIN_SHARE = 0.25  # 3D: share of the time limit, at most, for the least-cost bins
+LADDER_START = 0.25  # 3D: share for a roomy bin's first packing
+LADDER_STEP = 0.1  # 3D: share for each cheaper bin after it
+LADDER_END = 0.85  # 3D: the bin enumeration ends by this share; the optimisation model has the rest
 
 
 def _feasible_extents(items: np.ndarray, ub_cost: float | None = None) -> tuple[int, int, int]:
@@ -128,12 +154,15 @@ class _Model:
         return int(o[0, a]) + sum(int(o[r, a] - o[0, a]) * v for r, v in enumerate(self.rot[i], start=1))
 
 
-def _build(items: np.ndarray, support: bool, ub_cost: int, *, symmetry: bool = True, redundant: bool = True) -> _Model:
+def _build(
+    items: np.ndarray, support: bool, ub_cost: int, *, symmetry: bool = True, redundant: bool = True, lb_cost: int = 0
+) -> _Model:
     items = np.asarray(items, dtype=np.int64)
     n, dim = items.shape
     g = dim - 1
     m = cp_model.CpModel()
-    lb_cost, e_lo, e_hi = _feasible_extents(items, ub_cost)
+    least, e_lo, e_hi = _feasible_extents(items, ub_cost)
+    lb_cost = max(int(lb_cost), least)
     lb_e = np.full(dim, e_lo, dtype=np.int64)
     ub_e = [e_hi] * dim
     ext = [m.new_int_var(int(lb_e[a]), ub_e[a], f"E{a}") for a in range(dim)]
@@ -275,6 +304,157 @@ def _build(items: np.ndarray, support: bool, ub_cost: int, *, symmetry: bool = T
     return mdl
 
 
+def _bins(items: np.ndarray, support: bool, ub_cost: int) -> list[tuple[int, int, tuple[int, ...]]]:
+    """Every bin of cost at most ``ub_cost`` that could hold the items, one per symmetry class, cheapest first.
+
+    A bin's extents are each at least the largest smallest side of an item and its volume holds the
+    items' total. Extents are listed with ``L >= W`` (the horizontal axes may be swapped), and without
+    support also ``W >= H`` (then every axis permutation is a symmetry); 3D only.
+
+    :return: ``(cost, volume, extents)`` sorted by cost, then by volume (roomiest first).
+    """
+    items = np.asarray(items, dtype=np.int64)
+    vol = int(np.prod(items, axis=1).sum())
+    least, lo, hi = _feasible_extents(items, ub_cost)
+    out: list[tuple[int, int, tuple[int, ...]]] = []
+    if least > ub_cost:
+        return out
+    for e0 in range(lo, hi + 1):
+        for e1 in range(lo, e0 + 1):
+            ab, ss = e0 * e1, e0 + e1
+            c_lo = max(lo, -(-vol // ab))
+            c_hi = min(hi, (ub_cost - ab) // ss, e1 if not support else hi)
+            for e2 in range(c_lo, c_hi + 1):
+                out.append((ab + ss * e2, ab * e2, (e0, e1, e2)))
+    out.sort(key=lambda t: (t[0], -t[1], t[2]))
+    return out
+
+
+def _least_cost_bins(items: np.ndarray, support: bool) -> tuple[int, list[tuple[int, ...]]]:
+    """The least cost of :func:`cost_lower_bound` and every bin of :func:`_bins` of that cost (3D)."""
+    lb = cost_lower_bound(items)
+    return lb, [e for _, _, e in _bins(items, support, lb)]
+
+
+@dataclass
+class _Fixed:
+    """The fixed-bin feasibility model: positions and sizes to read a packing back."""
+
+    model: cp_model.CpModel
+    pos: list[list[Any]]
+    size: list[list[Any]]
+
+
+def _build_fixed(items: np.ndarray, ext: tuple[int, ...], support: bool, *, symmetry: bool = True) -> _Fixed | None:
+    """Feasibility model "the items fit in a bin of extents ``ext``", the same constraints as :func:`_build`.
+
+    With the bin fixed there is no multiplication and every domain is fixed: rotations that do not fit
+    are dropped (one boolean per allowed rotation, exactly one true), cumulative relaxations have constant
+    capacities, and the symmetry breaking is stronger: the largest item's centre is in the lower half
+    along every axis that may be mirrored (the horizontal ones; all without support) and, along axes of
+    equal extent that may be permuted, its centre coordinates are ordered.
+
+    :return: the model, or ``None`` when some item fits in no rotation (the bin is infeasible).
+    """
+    items = np.asarray(items, dtype=np.int64)
+    n, dim = items.shape
+    g = dim - 1
+    E = [int(e) for e in ext]
+    m = cp_model.CpModel()
+    orient, rot, pos, size, ivl = [], [], [], [], []
+    for i in range(n):
+        o = orientations(items[i])
+        o = o[np.all(o <= np.array(E), axis=1)]
+        if len(o) == 0:
+            return None
+        orient.append(o)
+        lits = [m.new_bool_var(f"r{i}_{r}") for r in range(len(o))]
+        m.add_exactly_one(lits)
+        rot.append(lits)
+        ps, ss, iv = [], [], []
+        for a in range(dim):
+            vals = sorted({int(v) for v in o[:, a]})
+            p = m.new_int_var(0, E[a] - vals[0], f"p{i}_{a}")
+            if len(vals) == 1:
+                sv: Any = vals[0]
+                iv.append(m.new_fixed_size_interval_var(p, sv, f"I{i}_{a}"))
+            else:
+                sv = m.new_int_var_from_domain(cp_model.Domain.from_values(vals), f"s{i}_{a}")
+                m.add(sv == sum(int(o[r, a]) * v for r, v in enumerate(lits)))
+                ev = m.new_int_var(vals[0], E[a], f"e{i}_{a}")
+                iv.append(m.new_interval_var(p, sv, ev, f"I{i}_{a}"))
+            m.add(p + sv <= E[a])
+            ps.append(p)
+            ss.append(sv)
+        pos.append(ps)
+        size.append(ss)
+        ivl.append(iv)
+    least = [o.min(axis=0) for o in orient]  # per item and axis, its least size over the allowed rotations
+    sep: dict[tuple[int, int, int], Any] = {}
+    if dim == 2:
+        m.add_no_overlap_2d([ivl[i][0] for i in range(n)], [ivl[i][1] for i in range(n)])
+    else:
+        for i in range(n):
+            for j in range(i + 1, n):
+                lits = []
+                for a in range(3):
+                    if int(least[i][a] + least[j][a]) > E[a]:
+                        continue
+                    for u, v in ((i, j), (j, i)):
+                        b = m.new_bool_var(f"sep{u}_{v}_{a}")
+                        m.add(pos[u][a] + size[u][a] <= pos[v][a]).only_enforce_if(b)
+                        sep[u, v, a] = b
+                        lits.append(b)
+                m.add_bool_or(lits)
+    for a in range(dim):
+        rest = [k for k in range(dim) if k != a]
+        dem = []
+        for i in range(n):
+            area = np.prod(orient[i][:, rest], axis=1)
+            vals = sorted({int(v) for v in area})
+            if len(vals) == 1:
+                dem.append(vals[0])
+                continue
+            d = m.new_int_var_from_domain(cp_model.Domain.from_values(vals), f"A{i}_{a}")
+            m.add(d == sum(int(area[r]) * v for r, v in enumerate(rot[i])))
+            dem.append(d)
+        m.add_cumulative([ivl[i][a] for i in range(n)], dem, math.prod(E[k] for k in rest))
+    if support:
+        for i in range(n):
+            f = m.new_bool_var(f"floor{i}")
+            m.add(pos[i][g] == 0).only_enforce_if(f)
+            m.add(pos[i][g] >= 1).only_enforce_if(~f)
+            lits = [f]
+            for j in range(n):
+                if j == i or int(least[i][g] + least[j][g]) > E[g]:
+                    continue
+                s = m.new_bool_var(f"on{i}_{j}")
+                m.add(pos[i][g] == pos[j][g] + size[j][g]).only_enforce_if(s)
+                for a in range(g):
+                    c2 = 2 * pos[i][a] + size[i][a]
+                    m.add(2 * pos[j][a] <= c2).only_enforce_if(s)
+                    m.add(c2 <= 2 * pos[j][a] + 2 * size[j][a]).only_enforce_if(s)
+                if dim == 3:
+                    if (j, i, g) in sep:
+                        m.add_implication(s, sep[j, i, g])
+                    for a in range(g):
+                        for key in ((i, j, a), (j, i, a)):
+                            if key in sep:
+                                m.add_implication(s, ~sep[key])
+                lits.append(s)
+            m.add_bool_or(lits)
+    if symmetry:  # mirror images along the free axes, and permutations of free axes of equal extent
+        free = list(range(g)) if support else list(range(dim))
+        k = int(np.argmax(np.prod(items, axis=1)))
+        centre = [2 * pos[k][a] + size[k][a] for a in range(dim)]
+        for a in free:
+            m.add(centre[a] <= E[a])
+        for a, b in zip(free, free[1:]):
+            if E[a] == E[b]:
+                m.add(centre[a] <= centre[b])
+    return _Fixed(m, pos, size)
+
+
 def _canonical(mdl: _Model, positions: np.ndarray, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The packing moved by the symmetries that :func:`_build` breaks, so that it satisfies the model."""
     pos = np.array(positions, dtype=np.int64)
@@ -362,15 +542,17 @@ def solve_cpsat(
     :param support: enforce centre-of-gravity support.
     :param hint: a feasible packing ``(positions, sizes)``, each ``(N, dim)``: given to CP-SAT as a
         complete solution hint, and its cost bounds the objective, so the result is never worse.
-        Without a hint, the Lego heuristic's packing only supplies that bound (it is not hinted).
+        Without a hint, the Lego heuristic's packing supplies that bound (and in 3D it is the optimisation
+        model's hint when the bin enumeration found nothing).
     :param upper_bound: only look for packings of cost at most this; if there is none, CP-SAT proves
         the model infeasible and the hint/fallback is returned.
     :param seed: CP-SAT random seed.
     :return: the best packing found. ``extra``: ``optimal`` (proved), ``status`` (CP-SAT's), ``objective``
         (cost of the packing CP-SAT found, ``None`` when it found none), ``bound`` (CP-SAT's proved lower
         bound on the cost, ``None`` when unknown), ``feasible`` (False only for the fallback packing, which
-        a benchmark must score 0), ``source`` (``"cpsat"``, ``"hint"`` or ``"lego-fallback"``), ``workers``,
-        ``time_limit``.
+        a benchmark must score 0), ``source`` (``"cpsat"``, ``"hint"`` or ``"lego-fallback"``), ``phase``
+        (``"fixed-bin"``: the packing came from a fixed-bin model, ``"optimisation"``: from the optimisation
+        model), ``workers``, ``time_limit``, ``solver_seconds`` (CP-SAT's wall time over all its solves).
     :raises ValueError: a bad ``dim``, item array, time limit, worker count or hint.
     """
     t0 = time.perf_counter()
@@ -403,34 +585,121 @@ def solve_cpsat(
     if upper_bound is not None:
         ub_cost = min(ub_cost, math.floor(upper_bound + 1e-9))
 
-    mdl = _build(items, support, ub_cost)
-    if hint is not None and _cost(*fallback) <= ub_cost:
+    extra: dict[str, Any] = {"workers": workers, "time_limit": time_limit}
+    solver_seconds = 0.0
+
+    def _solver(seconds: float) -> cp_model.CpSolver:
+        solver = cp_model.CpSolver()
+        prm = solver.parameters
+        prm.num_workers = workers
+        prm.random_seed = int(seed)
+        prm.max_time_in_seconds = max(0.05, seconds)
+        return solver
+
+    # 3D: bin enumeration, a fixed-bin feasibility model per candidate bin (see the module docstring).
+    lb_cost = 0
+    best: tuple[np.ndarray, np.ndarray] | None = None  # the cheapest packing a fixed-bin model found
+    if dim == 3:
+        best_cost = int(round(_cost(*fallback)))
+        bins = _bins(items, support, min(ub_cost, best_cost - 1))
+        proved: set[tuple[int, ...]] = set()  # bins proved unable to hold the items
+        tried: set[tuple[int, ...]] = set()
+        n = len(items)
+
+        def attempt(ext: tuple[int, ...], seconds: float) -> bool:
+            nonlocal best, best_cost, solver_seconds
+            tried.add(ext)
+            fx = _build_fixed(items, ext, support)
+            if fx is None:
+                proved.add(ext)
+                return False
+            solver = _solver(seconds)
+            status = solver.solve(fx.model)
+            solver_seconds += float(solver.wall_time)
+            if status == cp_model.MODEL_INVALID:
+                raise RuntimeError(f"CP-SAT rejected the fixed-bin model: {fx.model.validate()}")
+            if status == cp_model.INFEASIBLE:
+                proved.add(ext)
+            if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+                return False
+            pos = np.array([[solver.value(v) for v in fx.pos[i]] for i in range(n)], dtype=np.int64)
+            siz = np.array([[solver.value(v) for v in fx.size[i]] for i in range(n)], dtype=np.int64)
+            best, best_cost = (pos, siz), int(round(_cost(pos, siz)))
+            return True
+
+        def run_until(deadline: float, todo: list[tuple[int, ...]], per_bin: float, stop: bool) -> None:
+            for k, ext in enumerate(todo):
+                left = deadline - time.perf_counter()
+                if left <= 0.05:
+                    return
+                if ext in tried or bin_cost(np.array(ext)) >= best_cost:
+                    continue
+                if attempt(ext, min(per_bin, left / (len(todo) - k) if stop else per_bin, left)) and stop:
+                    return
+
+        if bins:
+            vol = int(np.prod(items, axis=1).sum())
+            # 1. the least-cost bins: a packing there is optimal
+            least = bins[0][0]
+            run_until(t0 + FIXED_BIN_SHARE * time_limit, [e for c, _, e in bins if c == least], time_limit, True)
+            # 2. a roomy bin for a first packing, then ever cheaper bins, each for a short time
+            if best is None:
+                for slack in (1.1, 1.3, 1.6, 2.0):
+                    start = [e for c, v, e in bins if v >= slack * vol and e not in tried][:1]
+                    run_until(t0 + LADDER_END * time_limit, start, LADDER_START * time_limit, True)
+                    if best is not None:
+                        break
+            if best is not None:
+                # roomiest first: of equal cost the most cube-like, and mostly the dearest first
+                down = [e for c, v, e in sorted(bins, key=lambda t: (-t[1], t[0], t[2])) if c < best_cost]
+                run_until(t0 + LADDER_END * time_limit, down, LADDER_STEP * time_limit, False)
+            # every bin cheaper than the best packing not proved infeasible bounds the optimum from below
+            unproved = [c for c, _, e in bins if e not in proved and c < best_cost]
+            lb_cost = min(unproved, default=best_cost)
+        if best is not None:
+            ub_cost = min(ub_cost, best_cost)
+            if lb_cost >= best_cost:
+                extra.update(
+                    optimal=True,
+                    status="OPTIMAL",
+                    objective=_cost(*best),
+                    bound=float(best_cost),
+                    feasible=True,
+                    source="cpsat",
+                    phase="fixed-bin",
+                    solver_seconds=solver_seconds,
+                )
+                return SolveResult(best[0], best[1], extra)
+
+    # Then the optimisation model, with the rest of the time and the best packing known as its hint.
+    mdl = _build(items, support, ub_cost, lb_cost=lb_cost)
+    if best is not None:
+        _hint(mdl, *best)
+    elif _cost(*fallback) <= ub_cost and (hint is not None or dim == 3):
         _hint(mdl, *fallback)
-    solver = cp_model.CpSolver()
-    prm = solver.parameters
-    prm.num_workers = workers
-    prm.random_seed = int(seed)
-    prm.max_time_in_seconds = max(0.05, time_limit - (time.perf_counter() - t0))
+    solver = _solver(time_limit - (time.perf_counter() - t0))
     status = solver.solve(mdl.model)
     if status == cp_model.MODEL_INVALID:  # a bug in the model, never an answer about the instance
         raise RuntimeError(f"CP-SAT rejected the model: {mdl.model.validate()}")
     found = status in (cp_model.OPTIMAL, cp_model.FEASIBLE)
-    extra: dict[str, Any] = {
-        "optimal": status == cp_model.OPTIMAL,
-        "status": solver.status_name(status),
-        "workers": workers,
-        "time_limit": time_limit,
-    }
+    extra.update(optimal=status == cp_model.OPTIMAL, status=solver.status_name(status), phase="optimisation")
     if found:
         pos, siz = _read(mdl, solver)
         extra.update(objective=_cost(pos, siz), bound=float(solver.best_objective_bound), feasible=True, source="cpsat")
+        if best is not None and _cost(*best) < extra["objective"]:  # never worse than a fixed-bin packing
+            pos, siz = best
+            extra.update(objective=_cost(pos, siz), phase="fixed-bin")
+    elif best is not None:  # the optimisation model ran out of time before reading its hint back
+        pos, siz = best
+        extra.update(optimal=False, status="FEASIBLE", objective=_cost(pos, siz), bound=float(lb_cost), phase="fixed-bin")
+        extra.update(feasible=True, source="cpsat")
     else:
         pos, siz = fallback
         source = "hint" if hint is not None else "lego-fallback"
         extra.update(objective=None, bound=None, feasible=hint is not None, source=source)
         if status == cp_model.INFEASIBLE:
             extra["bound"] = float(ub_cost + 1)
-    extra["solver_seconds"] = float(solver.wall_time)
+    extra["solver_seconds"] = solver_seconds + float(solver.wall_time)
     return SolveResult(pos, siz, extra)
 
 
