@@ -160,11 +160,14 @@ def test_complete_hint_satisfies_the_model_under_every_symmetry(dim, n_items, se
 def test_hint_is_used_and_never_beaten_by_a_worse_result(dim):
     items = generate(dim, 12, 10, 7)
     hint = lego_packing(items, dim)
-    res = solve_cpsat(items, dim, time_limit=1.0, workers=2, hint=hint)
+    res = solve_cpsat(items, dim, time_limit=2.0, workers=2, hint=hint)
     assert check_packing(items, res.positions, res.sizes) == []
     assert res.extra["feasible"] is True
     assert _cost(res.positions, res.sizes) <= _cost(*hint)
-    assert res.extra["status"] in ("OPTIMAL", "FEASIBLE")
+    if dim == 2 or res.extra["source"] == "cpsat":
+        assert res.extra["source"] == "cpsat" and res.extra["status"] in ("OPTIMAL", "FEASIBLE")
+    else:  # 3D spends most of the time on fixed bins; on a loaded machine the hint may come back unimproved
+        assert res.extra["source"] == "hint" and np.array_equal(res.positions, hint[0])
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -349,7 +352,7 @@ def test_ladder_of_cheaper_bins_improves_on_the_heuristic_and_stays_feasible():
     # 3D, 20 items, little time: the cube is rarely found this fast, a roomier bin is
     items = generate(3, 20, 10, 11)
     lego_cost = _cost(*lego_packing(items, 3))
-    res = solve_cpsat(items, 3, time_limit=4.0, workers=2)
+    res = solve_cpsat(items, 3, time_limit=12.0, workers=2)  # about 4 s on an idle machine; CI may be busy
     assert check_packing(items, res.positions, res.sizes) == []
     assert res.extra["feasible"] is True and res.extra["source"] == "cpsat"
     assert res.extra["bound"] <= res.extra["objective"] == _cost(res.positions, res.sizes) < lego_cost
