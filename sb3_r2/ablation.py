@@ -12,6 +12,11 @@ the raw MDP rewards of the games self-play played (:class:`GameRewardRecorder`).
   the reward bins :data:`REWARD_BINS` (dark blue: reward 1, red: the lowest bin);
 - ``settings.json``: the run's settings (a rerun with other settings into the same folder is refused).
 
+``--seeds S [S ...]`` (:func:`run_ablation_seeds`) runs that once per seed into ``DIR/seed_{S}/`` (each a
+folder as above, with the same resume rules) and then writes the aggregate over the seeds: ``summary.md``
+and ``summary.csv`` (per setting and 10-iteration block, mean and std over seeds of the block means) and
+``learning_curves.png`` / ``reward_proportions.png`` (seed mean, min-max band over seeds).
+
 ``--quick`` runs a tiny version (seconds) to check the pipeline; its curves mean nothing.
 """
 
@@ -30,7 +35,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_r2.common.argtypes import percentile_or_none, positive_int
+from sb3_r2.common.argtypes import non_negative_int, percentile_or_none, positive_int
 
 __all__ = [
     "REWARD_BINS",
@@ -38,11 +43,17 @@ __all__ = [
     "add_arguments",
     "parse_percentile",
     "plot_learning_curves",
+    "plot_learning_curves_seeds",
     "plot_reward_proportions",
     "read_curves",
+    "read_summary",
     "run",
     "run_ablation",
+    "run_ablation_seeds",
+    "seed_folder",
     "setting_label",
+    "summarize_seeds",
+    "summary_markdown",
 ]
 
 #: Reward bins of fig. 3 as ``(label, low, high)``: ``low <= r < high``; the first bin is the optimum ``r = 1``.
@@ -190,6 +201,68 @@ def _checkpositive_int(value: Any, name: str, low: int = 1) -> int:
     return int(value)
 
 
+def _check_percentiles(percentiles: Sequence[float | str | None]) -> list[float | None]:
+    pcts = [parse_percentile(p) for p in percentiles]
+    if not pcts:
+        raise ValueError("percentiles must name at least one setting")
+    if len(set(pcts)) != len(pcts):
+        raise ValueError(f"percentiles must be distinct, got {list(percentiles)!r}")
+    return pcts
+
+
+def _settings(
+    *,
+    total_timesteps: int,
+    n_simulations: int,
+    episodes_per_iteration: int,
+    seed: int,
+    dim: int,
+    n_items: int,
+    reward_buffer_size: int,
+    replay_games: int,
+    batch_size: int,
+    gradient_steps: int,
+    learning_rate: float,
+) -> dict[str, Any]:
+    """The validated ``settings.json`` of one run (one seed)."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+    settings = {
+        "total_timesteps": _checkpositive_int(total_timesteps, "total_timesteps"),
+        "n_simulations": _checkpositive_int(n_simulations, "n_simulations"),
+        "episodes_per_iteration": _checkpositive_int(episodes_per_iteration, "episodes_per_iteration"),
+        "seed": _checkpositive_int(seed, "seed", 0),
+        "dim": dim,
+        "n_items": _checkpositive_int(n_items, "n_items"),
+        "reward_buffer_size": _checkpositive_int(reward_buffer_size, "reward_buffer_size"),
+        "replay_games": _checkpositive_int(replay_games, "replay_games"),
+        "batch_size": _checkpositive_int(batch_size, "batch_size"),
+        "gradient_steps": _checkpositive_int(gradient_steps, "gradient_steps", 0),
+        "learning_rate": float(learning_rate),
+    }
+    if not settings["learning_rate"] > 0:
+        raise ValueError(f"learning_rate must be positive, got {learning_rate!r}")
+    return settings
+
+
+def _check_folder(out: Path, settings: dict[str, Any]) -> None:
+    """Refuse ``out`` if its ``settings.json`` differs from ``settings``."""
+    settings_path = out / "settings.json"
+    if settings_path.exists():
+        old = json.loads(settings_path.read_text())
+        if old != settings:
+            keys = list(settings) + [k for k in old if k not in settings]
+            diff = {k: (old.get(k), settings.get(k)) for k in keys if old.get(k) != settings.get(k)}
+            raise ValueError(f"{out} holds an ablation with other settings {diff} (old, new); use another --out")
+
+
+def _claim_folder(out: Path, settings: dict[str, Any]) -> None:
+    _check_folder(out, settings)
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / "settings.json").exists():
+        (out / "settings.json").write_text(json.dumps(settings, indent=2) + "\n")
+
+
 def run_ablation(
     out_dir: str | os.PathLike,
     *,
@@ -236,38 +309,22 @@ def run_ablation(
 
     from sb3_r2.r2zero import R2Zero
 
-    pcts = [parse_percentile(p) for p in percentiles]
-    if not pcts:
-        raise ValueError("percentiles must name at least one setting")
-    if len(set(pcts)) != len(pcts):
-        raise ValueError(f"percentiles must be distinct, got {list(percentiles)!r}")
-    if dim not in (2, 3):
-        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
-    settings = {
-        "total_timesteps": _checkpositive_int(total_timesteps, "total_timesteps"),
-        "n_simulations": _checkpositive_int(n_simulations, "n_simulations"),
-        "episodes_per_iteration": _checkpositive_int(episodes_per_iteration, "episodes_per_iteration"),
-        "seed": _checkpositive_int(seed, "seed", 0),
-        "dim": dim,
-        "n_items": _checkpositive_int(n_items, "n_items"),
-        "reward_buffer_size": _checkpositive_int(reward_buffer_size, "reward_buffer_size"),
-        "replay_games": _checkpositive_int(replay_games, "replay_games"),
-        "batch_size": _checkpositive_int(batch_size, "batch_size"),
-        "gradient_steps": _checkpositive_int(gradient_steps, "gradient_steps", 0),
-        "learning_rate": float(learning_rate),
-    }
-    if not settings["learning_rate"] > 0:
-        raise ValueError(f"learning_rate must be positive, got {learning_rate!r}")
+    pcts = _check_percentiles(percentiles)
+    settings = _settings(
+        total_timesteps=total_timesteps,
+        n_simulations=n_simulations,
+        episodes_per_iteration=episodes_per_iteration,
+        seed=seed,
+        dim=dim,
+        n_items=n_items,
+        reward_buffer_size=reward_buffer_size,
+        replay_games=replay_games,
+        batch_size=batch_size,
+        gradient_steps=gradient_steps,
+        learning_rate=learning_rate,
+    )
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    settings_path = out / "settings.json"
-    if settings_path.exists():
-        old = json.loads(settings_path.read_text())
-        if old != settings:
-            diff = {k: (old.get(k), v) for k, v in settings.items() if old.get(k) != v}
-            raise ValueError(f"{out} holds an ablation with other settings {diff} (old, new); use another --out")
-    else:
-        settings_path.write_text(json.dumps(settings, indent=2) + "\n")
+    _claim_folder(out, settings)
 
     results: dict[str, list[dict[str, Any]]] = {}
     for pct in pcts:
@@ -309,6 +366,365 @@ def run_ablation(
     return results
 
 
+def seed_folder(out_dir: str | os.PathLike, seed: int) -> Path:
+    """``out_dir/seed_{seed}``: where :func:`run_ablation_seeds` puts the run of one seed."""
+    return Path(out_dir) / f"seed_{seed}"
+
+
+def _check_seeds(seeds: Sequence[int]) -> list[int]:
+    if isinstance(seeds, (str, bytes, int, np.integer)) or not isinstance(seeds, Sequence):
+        raise ValueError(f"seeds must be a sequence of integers >= 0, got {seeds!r}")
+    out = [_checkpositive_int(s, "each seed", 0) for s in seeds]
+    if not out:
+        raise ValueError("seeds must name at least one seed")
+    if len(set(out)) != len(out):
+        raise ValueError(f"seeds must be distinct, got {list(seeds)!r}")
+    return out
+
+
+def run_ablation_seeds(
+    out_dir: str | os.PathLike,
+    *,
+    seeds: Sequence[int] = (0, 1, 2),
+    percentiles: Sequence[float | str | None] = (None, 50, 75, 90),
+    block: int = 10,
+    figures: bool = True,
+    verbose: int = 1,
+    **kwargs: Any,
+) -> tuple[dict[int, dict[str, list[dict[str, Any]]]], list[dict[str, Any]]]:
+    """:func:`run_ablation` once per seed, into ``out_dir/seed_{S}/``, then the aggregate over the seeds.
+
+    Each ``seed_{S}`` folder is exactly a single-seed :func:`run_ablation` folder (same files, same
+    ``settings.json`` with ``"seed": S``, same resume rules: a finished seed/setting is read, never
+    recomputed), so a single-seed run can be copied in as ``seed_{S}``. Every folder's settings are checked
+    before anything is trained. Under ``out_dir`` it writes:
+
+    - ``settings.json``: the shared settings (those of a seed folder without ``seed``; a rerun with other
+      settings is refused, a rerun with more seeds is not);
+    - ``summary.csv`` and ``summary.md``: per setting and block of ``block`` iterations, the mean over
+      seeds and the sample standard deviation over seeds (``n - 1``; ``nan`` for one seed) of each seed's
+      block mean reward, optimality and reward-bin shares (:func:`summarize_seeds`);
+    - ``learning_curves.png`` (seed mean, min-max band over seeds; :func:`plot_learning_curves_seeds`) and
+      ``reward_proportions.png`` (shares averaged over seeds).
+
+    :param out_dir: output folder (created).
+    :param seeds: seeds, distinct integers >= 0; each one is the ``seed`` of a :func:`run_ablation`.
+    :param percentiles: settings; ``None`` or ``"none"`` is Rank-Free.
+    :param block: iterations per block of the summary (the last block may be shorter).
+    :param figures: write the PNGs, per seed and aggregate (needs matplotlib).
+    :param verbose: 1 prints progress.
+    :param kwargs: the other parameters of :func:`run_ablation` (``total_timesteps``, ``n_simulations``,
+        ``episodes_per_iteration``, ``dim``, ``n_items``, ...), the same for every seed.
+    :return: ``({seed: {label: rows}}, summary rows)``.
+    :raises ValueError: bad arguments, or a folder holds a run with other settings.
+    """
+    if "seed" in kwargs:
+        raise ValueError("run_ablation_seeds takes seeds=[...], not seed=")
+    seed_list = _check_seeds(seeds)
+    _check_percentiles(percentiles)
+    block = _checkpositive_int(block, "block")
+    per_seed = {s: _settings(seed=s, **_with_defaults(kwargs)) for s in seed_list}
+    root = Path(out_dir)
+    shared = {k: v for k, v in per_seed[seed_list[0]].items() if k != "seed"}
+    shared["layout"] = "seed_{seed}"
+    root_settings = root / "settings.json"
+    if root_settings.exists() and "seed" in json.loads(root_settings.read_text()):
+        raise ValueError(f"{root} holds a single-seed ablation (--seed); use another --out, or move it to {root}/seed_S")
+    _check_folder(root, shared)
+    for s in seed_list:
+        _check_folder(seed_folder(root, s), per_seed[s])
+    _claim_folder(root, shared)
+
+    runs: dict[int, dict[str, list[dict[str, Any]]]] = {}
+    for s in seed_list:
+        if verbose:
+            print(f"seed {s} -> {seed_folder(root, s)}", flush=True)
+        runs[s] = run_ablation(seed_folder(root, s), percentiles=percentiles, figures=figures, verbose=verbose, **per_seed[s])
+    summary = summarize_seeds(runs, block=block)
+    _write_summary_csv(root / "summary.csv", summary)
+    (root / "summary.md").write_text(summary_markdown(runs, summary, shared))
+    if figures:
+        plot_learning_curves_seeds(runs, root / "learning_curves.png")
+        n = len(runs)
+        plot_reward_proportions(
+            _mean_shares(runs),
+            root / "reward_proportions.png",
+            title=f"Share of games per reward bin, mean over {n} seeds" if n > 1 else "Share of games per reward bin, 1 seed",
+        )
+    return runs, summary
+
+
+def _with_defaults(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``kwargs`` of :func:`run_ablation` completed with its defaults (minus the non-settings)."""
+    import inspect
+
+    params = inspect.signature(run_ablation).parameters
+    unknown = set(kwargs) - set(params)
+    if unknown:
+        raise ValueError(f"unknown parameters {sorted(unknown)}")
+    skip = {"out_dir", "percentiles", "figures", "verbose", "seed"}
+    return {k: kwargs.get(k, prm.default) for k, prm in params.items() if k not in skip}
+
+
+_SUMMARY_METRICS = ["mean_reward", "optimality", *_BIN_KEYS]
+
+
+def _aligned(runs: dict[int, dict[str, list[dict[str, Any]]]]) -> dict[str, list[list[dict[str, Any]]]]:
+    """``{label: [rows of each seed]}``; every seed must have every label with the same iterations."""
+    if not runs:
+        raise ValueError("no seeds to aggregate")
+    seeds = list(runs)
+    labels = list(runs[seeds[0]])
+    out: dict[str, list[list[dict[str, Any]]]] = {}
+    for label in labels:
+        per = []
+        for s in seeds:
+            if label not in runs[s]:
+                raise ValueError(f"seed {s} has no setting {label!r}")
+            per.append(runs[s][label])
+        its = [[r["iteration"] for r in rows] for rows in per]
+        for s, it in zip(seeds, its):
+            if it != its[0]:
+                raise ValueError(
+                    f"{label}: seed {s} has iterations {it[:1]}..{it[-1:]} ({len(it)}), "
+                    f"seed {seeds[0]} has {len(its[0])}; cannot aggregate"
+                )
+        out[label] = per
+    return out
+
+
+def _block_mean(rows: list[dict[str, Any]], key: str) -> float:
+    """Mean of ``key`` over the games of ``rows`` (iterations weighted by their number of games)."""
+    w = np.array([r["games"] for r in rows], dtype=np.float64)
+    v = np.array([r[key] for r in rows], dtype=np.float64)
+    keep = w > 0
+    return float(np.sum(w[keep] * v[keep]) / np.sum(w[keep])) if keep.any() else float("nan")
+
+
+def _mean_std(values: Sequence[float]) -> tuple[float, float]:
+    v = np.asarray(values, dtype=np.float64)
+    return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else float("nan")
+
+
+def summarize_seeds(runs: dict[int, dict[str, list[dict[str, Any]]]], block: int = 10) -> list[dict[str, Any]]:
+    """Per setting and block of ``block`` iterations, the spread over seeds of each seed's block means.
+
+    For each seed, the block's mean reward, optimality and :data:`REWARD_BINS` shares are the means over
+    the block's games (iterations weighted by their games). A row has ``setting``, ``percentile``,
+    ``block`` (1-based), ``first_iteration``, ``last_iteration``, ``seeds`` (space-separated), ``n_seeds``,
+    ``{metric}_mean`` (over seeds) and ``{metric}_std`` (sample std over seeds, ``nan`` for one seed) for
+    ``mean_reward``, ``optimality`` and every ``share_*``, and ``mean_reward_per_seed`` and
+    ``optimality_per_seed`` (the seeds' values, space-separated, in the order of ``seeds``).
+
+    :param runs: ``{seed: {label: rows}}`` as :func:`run_ablation_seeds` returns (or :func:`read_curves`
+        per file); every seed must have the same settings and iterations.
+    :param block: iterations per block (the last block may be shorter).
+    :return: the rows, setting by setting, block by block.
+    :raises ValueError: seeds that do not line up, or ``block`` < 1.
+    """
+    block = _checkpositive_int(block, "block")
+    seeds = list(runs)
+    summary = []
+    for label, per in _aligned(runs).items():
+        n_iter = len(per[0])
+        for b, start in enumerate(range(0, n_iter, block)):
+            chunks = [rows[start : start + block] for rows in per]
+            row: dict[str, Any] = {
+                "setting": label,
+                "percentile": per[0][0]["percentile"] if n_iter else None,
+                "block": b + 1,
+                "first_iteration": chunks[0][0]["iteration"],
+                "last_iteration": chunks[0][-1]["iteration"],
+                "seeds": " ".join(str(s) for s in seeds),
+                "n_seeds": len(seeds),
+            }
+            for key in _SUMMARY_METRICS:
+                values = [_block_mean(c, key) for c in chunks]
+                row[f"{key}_mean"], row[f"{key}_std"] = _mean_std(values)
+                if key in ("mean_reward", "optimality"):
+                    row[f"{key}_per_seed"] = " ".join(repr(v) for v in values)
+            summary.append(row)
+    return summary
+
+
+_SUMMARY_COLUMNS = ["setting", "percentile", "block", "first_iteration", "last_iteration", "seeds", "n_seeds"]
+_SUMMARY_COLUMNS += [f"{k}_{stat}" for k in _SUMMARY_METRICS for stat in ("mean", "std")]
+_SUMMARY_COLUMNS += ["mean_reward_per_seed", "optimality_per_seed"]
+
+
+def _write_summary_csv(path: Path, summary: list[dict[str, Any]]) -> None:
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=_SUMMARY_COLUMNS)
+        w.writeheader()
+        for row in summary:
+            w.writerow({k: "none" if k == "percentile" and row[k] is None else row[k] for k in _SUMMARY_COLUMNS})
+    os.replace(tmp, path)
+
+
+def read_summary(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """Rows of a ``summary.csv`` (:func:`summarize_seeds`'s rows, numbers parsed, ``*_per_seed`` kept as text)."""
+    rows = []
+    with open(path, newline="") as f:
+        for raw in csv.DictReader(f):
+            row: dict[str, Any] = {"setting": raw["setting"], "percentile": parse_percentile(raw["percentile"] or "none")}
+            for k in _SUMMARY_COLUMNS[2:]:
+                if k in ("block", "first_iteration", "last_iteration", "n_seeds"):
+                    row[k] = int(raw[k])
+                elif k == "seeds" or k.endswith("_per_seed"):
+                    row[k] = raw[k]
+                else:
+                    row[k] = float(raw[k])
+            rows.append(row)
+    return rows
+
+
+def _pm(mean: float, std: float, scale: float = 1.0, digits: int = 3) -> str:
+    if np.isnan(std):
+        return f"{scale * mean:.{digits}f}"
+    return f"{scale * mean:.{digits}f} ± {scale * std:.{digits}f}"
+
+
+def summary_markdown(
+    runs: dict[int, dict[str, list[dict[str, Any]]]], summary: list[dict[str, Any]], settings: dict[str, Any]
+) -> str:
+    """``summary.md``: the tables of :func:`summarize_seeds` (mean ± std over seeds) and per-seed details."""
+    seeds = list(runs)
+    if not summary:
+        return f"# Threshold ablation over seeds {', '.join(map(str, seeds))}\n\nNo iterations recorded.\n"
+    labels = list(dict.fromkeys(r["setting"] for r in summary))
+    blocks = sorted({(r["block"], r["first_iteration"], r["last_iteration"]) for r in summary})
+    by = {(r["setting"], r["block"]): r for r in summary}
+    head = "| iterations | " + " | ".join(labels) + " |\n|---|" + "---|" * len(labels) + "\n"
+    spread = "then mean ± sample std over seeds (n - 1) of these block means" if len(seeds) > 1 else "one seed, no spread"
+    lines = [
+        f"# Threshold ablation over seeds {', '.join(map(str, seeds))}\n",
+        f"Settings: `{json.dumps(settings)}`.\n",
+        f"Per seed, the mean over a block's games (block = up to {blocks[0][2] - blocks[0][1] + 1} iterations); {spread}.\n",
+        "## Mean reward of the self-play games\n",
+        head
+        + "".join(
+            f"| {f}-{t} | "
+            + " | ".join(_pm(by[lb, b]["mean_reward_mean"], by[lb, b]["mean_reward_std"]) for lb in labels)
+            + " |\n"
+            for b, f, t in blocks
+        ),
+        "## Optimality (% of self-play games with reward 1)\n",
+        head
+        + "".join(
+            f"| {f}-{t} | "
+            + " | ".join(_pm(by[lb, b]["optimality_mean"], by[lb, b]["optimality_std"], 100, 1) for lb in labels)
+            + " |\n"
+            for b, f, t in blocks
+        ),
+    ]
+    last_b, f, t = blocks[-1]
+    bins = [b[0] for b in REWARD_BINS]
+    lines.append(f"## Reward proportions of the last block (iterations {f}-{t}), % of games per bin\n")
+    lines.append(
+        "| setting | "
+        + " | ".join(bins)
+        + " |\n|---|"
+        + "---|" * len(bins)
+        + "\n"
+        + "".join(
+            f"| {lb} | "
+            + " | ".join(_pm(by[lb, last_b][f"{k}_mean"], by[lb, last_b][f"{k}_std"], 100, 1) for k in _BIN_KEYS)
+            + " |\n"
+            for lb in labels
+        )
+    )
+    lines.append(f"## Per seed, last block (iterations {f}-{t}): mean reward / optimality %\n")
+    lines.append(
+        "| setting | "
+        + " | ".join(f"seed {s}" for s in seeds)
+        + " |\n|---|"
+        + "---|" * len(seeds)
+        + "\n"
+        + "".join(
+            f"| {lb} | "
+            + " | ".join(
+                f"{float(r):.3f} / {100 * float(o):.1f}"
+                for r, o in zip(by[lb, last_b]["mean_reward_per_seed"].split(), by[lb, last_b]["optimality_per_seed"].split())
+            )
+            + " |\n"
+            for lb in labels
+        )
+    )
+    lines.append("## Training time per setting (s, the recorder's clock)\n")
+    lines.append(
+        "| setting | "
+        + " | ".join(f"seed {s}" for s in seeds)
+        + " |\n|---|"
+        + "---|" * len(seeds)
+        + "\n"
+        + "".join(
+            f"| {lb} | " + " | ".join(f"{runs[s][lb][-1]['seconds']:.0f}" if runs[s][lb] else "-" for s in seeds) + " |\n"
+            for lb in labels
+        )
+    )
+    return "\n".join(lines)
+
+
+def _mean_shares(runs: dict[int, dict[str, list[dict[str, Any]]]]) -> dict[str, list[dict[str, Any]]]:
+    """Per setting and iteration, the reward-bin shares averaged over seeds (rows for :func:`plot_reward_proportions`)."""
+    out = {}
+    for label, per in _aligned(runs).items():
+        rows = []
+        for i, first in enumerate(per[0]):
+            row = {"setting": label, "percentile": first["percentile"], "iteration": first["iteration"]}
+            row.update({k: float(np.mean([rows_s[i][k] for rows_s in per])) for k in _BIN_KEYS})
+            rows.append(row)
+        out[label] = rows
+    return out
+
+
+def plot_learning_curves_seeds(
+    runs: dict[int, dict[str, list[dict[str, Any]]]], path: str | os.PathLike, band: str = "minmax"
+) -> None:
+    """Fig. 2 over seeds: per setting the seed-mean mean reward and optimality % per iteration, with a band.
+
+    :param runs: ``{seed: {label: rows}}``.
+    :param path: the PNG.
+    :param band: ``"minmax"`` (min to max over seeds) or ``"std"`` (mean ± sample std over seeds).
+    :raises ValueError: another ``band``, or seeds that do not line up.
+    """
+    if band not in ("minmax", "std"):
+        raise ValueError(f"band must be 'minmax' or 'std', got {band!r}")
+    aligned = _aligned(runs)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    fig, (ax_r, ax_o) = plt.subplots(1, 2, figsize=(11, 4))
+    for k, (label, per) in enumerate(aligned.items()):
+        it = [r["iteration"] for r in per[0]]
+        c = _colour(per[0], k)
+        for ax, key, scale in ((ax_r, "mean_reward", 1.0), (ax_o, "optimality", 100.0)):
+            v = scale * np.array([[r[key] for r in rows] for rows in per], dtype=np.float64)
+            mean = v.mean(axis=0)
+            if band == "minmax":
+                lo, hi = v.min(axis=0), v.max(axis=0)
+            else:
+                sd = v.std(axis=0, ddof=1) if len(v) > 1 else np.zeros_like(mean)
+                lo, hi = mean - sd, mean + sd
+            ax.plot(it, mean, color=c, label=label)
+            ax.fill_between(it, lo, hi, color=c, alpha=0.15, linewidth=0)
+    n = len(runs)
+    what = f"{n} seeds, " + ("min-max" if band == "minmax" else "±1 std") if n > 1 else "1 seed"
+    ax_r.set(xlabel="iteration", ylabel="mean reward", title=f"Mean reward of self-play games ({what})")
+    ax_o.set(xlabel="iteration", ylabel="optimality (%)", title=f"Games with reward 1 ({what})", ylim=(-2, 102))
+    for ax in (ax_r, ax_o):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def _colour(rows: list[dict[str, Any]], k: int):
     pct = rows[0]["percentile"] if rows else None
     return _COLOURS.get(pct, f"C{k}")
@@ -339,8 +755,15 @@ def plot_learning_curves(results: dict[str, list[dict[str, Any]]], path: str | o
     plt.close(fig)
 
 
-def plot_reward_proportions(results: dict[str, list[dict[str, Any]]], path: str | os.PathLike) -> None:
-    """Fig. 3: per setting, a stacked bar per iteration of the share of games in each reward bin."""
+def plot_reward_proportions(
+    results: dict[str, list[dict[str, Any]]], path: str | os.PathLike, title: str | None = None
+) -> None:
+    """Fig. 3: per setting, a stacked bar per iteration of the share of games in each reward bin.
+
+    :param results: ``{label: rows}`` with the ``share_*`` columns.
+    :param path: the PNG.
+    :param title: a title over the panels (none by default).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -366,6 +789,8 @@ def plot_reward_proportions(results: dict[str, list[dict[str, Any]]], path: str 
         ax.axis("off")
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="center right", title="reward")
+    if title:
+        fig.suptitle(title)
     fig.tight_layout(rect=(0, 0, 0.88, 1))
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -378,7 +803,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--total-timesteps", type=positive_int, default=20_000, help="moves per setting (default: 20000)")
     p.add_argument("--simulations", type=positive_int, default=32, help="MCTS simulations per move (default: 32)")
     p.add_argument("--episodes-per-iteration", type=positive_int, default=50, help="games per iteration (default: 50)")
-    p.add_argument("--seed", type=int, default=0, help="seed of every setting (default: 0)")
+    g = p.add_mutually_exclusive_group()
+    # default None, not 0: argparse does not see "--seed 0" as given when the value is the default object
+    g.add_argument("--seed", type=non_negative_int, default=None, help="seed of every setting, one run in --out (default: 0)")
+    g.add_argument(
+        "--seeds",
+        type=non_negative_int,
+        nargs="+",
+        default=None,
+        metavar="S",
+        help="several seeds: one run per seed in OUT/seed_S, then OUT/summary.md|csv and figures over the seeds",
+    )
     p.add_argument(
         "--percentiles",
         type=percentile_or_none,
@@ -407,15 +842,20 @@ def run(args: argparse.Namespace) -> int:
     if args.quick:
         kwargs.update(QUICK)
     t0 = time.perf_counter()
-    results = run_ablation(
-        args.out,
-        percentiles=args.percentiles,
-        seed=args.seed,
-        dim=args.dim,
-        n_items=args.n_items,
-        figures=not args.no_figures,
-        **kwargs,
-    )
+    common = dict(dim=args.dim, n_items=args.n_items, figures=not args.no_figures, **kwargs)
+    if args.seeds is not None:
+        _, summary = run_ablation_seeds(args.out, seeds=args.seeds, percentiles=args.percentiles, **common)
+        last = {r["setting"]: r for r in summary}  # the last block of each setting
+        for label, r in last.items():
+            print(
+                f"{label:>10}: iterations {r['first_iteration']}-{r['last_iteration']} over {r['n_seeds']} "
+                f"seed{'s' if r['n_seeds'] > 1 else ''}: "
+                f"mean reward {_pm(r['mean_reward_mean'], r['mean_reward_std'])}, "
+                f"optimal {_pm(r['optimality_mean'], r['optimality_std'], 100, 1)}%"
+            )
+        print(f"wrote {args.out}/summary.md, summary.csv and figures in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        return 0
+    results = run_ablation(args.out, percentiles=args.percentiles, seed=0 if args.seed is None else args.seed, **common)
     for label, rows in results.items():
         if rows:
             last = rows[-1]

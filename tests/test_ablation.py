@@ -1,8 +1,10 @@
-"""The threshold ablation (sec. 5.1, fig. 2-3): recorder, CSV/figures, resuming, argument errors."""
+"""The threshold ablation (sec. 5.1, fig. 2-3): recorder, CSV/figures, resuming, argument errors, several seeds."""
 
 from __future__ import annotations
 
 import csv
+import json
+import shutil
 
 import numpy as np
 import pytest
@@ -12,10 +14,15 @@ from sb3_r2.ablation import (
     REWARD_BINS,
     GameRewardRecorder,
     parse_percentile,
+    plot_learning_curves_seeds,
     read_curves,
+    read_summary,
     reward_shares,
     run_ablation,
+    run_ablation_seeds,
+    seed_folder,
     setting_label,
+    summarize_seeds,
 )
 from sb3_r2.cli import main
 
@@ -128,3 +135,130 @@ def test_other_settings_in_same_folder_refused(tmp_path):
 def test_cli_bad_flags(tmp_path, argv):
     with pytest.raises(SystemExit):
         main(["ablation", "--out", str(tmp_path), *argv])
+
+
+# ---------------------------------------------------------------------- several seeds
+def _no_training(*args, **kwargs):
+    raise AssertionError("a finished seed/setting was recomputed")
+
+
+def test_seeds_summary_is_the_mean_over_the_seed_csvs(tmp_path):
+    runs, summary = run_ablation_seeds(tmp_path, seeds=[0, 1, 2], percentiles=["none", 75], figures=False, verbose=0, **TINY)
+    assert list(runs) == [0, 1, 2]
+    for s in (0, 1, 2):
+        assert json.loads((seed_folder(tmp_path, s) / "settings.json").read_text())["seed"] == s
+    assert "seed" not in json.loads((tmp_path / "settings.json").read_text())
+    on_disk = read_summary(tmp_path / "summary.csv")
+    assert [(r["setting"], r["block"]) for r in on_disk] == [("rank-free", 1), ("rank-75", 1)]  # 2 iterations, 1 block
+    for row, mem in zip(on_disk, summary):
+        assert row["mean_reward_mean"] == pytest.approx(mem["mean_reward_mean"])
+        label = row["setting"]
+        per_seed = [read_curves(seed_folder(tmp_path, s) / f"curves_{label}.csv") for s in (0, 1, 2)]
+        assert [len(rows) for rows in per_seed] == [2, 2, 2]
+        for key in ("mean_reward", "optimality", "share_<0.8", "share_1.0"):
+            block_means = [np.mean([r[key] for r in rows]) for rows in per_seed]  # every iteration has 3 games
+            assert row[f"{key}_mean"] == pytest.approx(np.mean(block_means)), key
+            assert row[f"{key}_std"] == pytest.approx(np.std(block_means, ddof=1)), key
+        assert [float(v) for v in row["mean_reward_per_seed"].split()] == pytest.approx(
+            [np.mean([r["mean_reward"] for r in rows]) for rows in per_seed]
+        )
+        assert row["n_seeds"] == 3 and row["seeds"] == "0 1 2"
+        assert (row["first_iteration"], row["last_iteration"]) == (1, 2)
+    # the seeds are different runs (else the std over seeds would say nothing)
+    free = [[r["mean_reward"] for r in read_curves(seed_folder(tmp_path, s) / "curves_rank-free.csv")] for s in (0, 1)]
+    assert free[0] != free[1]
+    md = (tmp_path / "summary.md").read_text()
+    r0 = on_disk[0]
+    assert f"| 1-2 | {r0['mean_reward_mean']:.3f} ± {r0['mean_reward_std']:.3f} |" in md
+
+
+def test_summarize_seeds_blocks_by_iteration(tmp_path):
+    runs, _ = run_ablation_seeds(tmp_path, seeds=[0, 1], percentiles=[50], figures=False, verbose=0, **TINY)
+    blocks = summarize_seeds(runs, block=1)
+    assert [(r["first_iteration"], r["last_iteration"]) for r in blocks] == [(1, 1), (2, 2)]
+    for b, row in enumerate(blocks):
+        values = [runs[s]["rank-50"][b]["optimality"] for s in (0, 1)]
+        assert row["optimality_mean"] == pytest.approx(np.mean(values))
+    one = summarize_seeds({0: runs[0]})
+    assert one[0]["mean_reward_mean"] == pytest.approx(np.mean([r["mean_reward"] for r in runs[0]["rank-50"]]))
+    assert np.isnan(one[0]["mean_reward_std"])  # one seed: no spread
+    with pytest.raises(ValueError, match="iterations"):
+        summarize_seeds({0: runs[0], 1: {"rank-50": runs[1]["rank-50"][:1]}})
+    with pytest.raises(ValueError, match="no setting"):
+        summarize_seeds({0: runs[0], 1: {}})
+    with pytest.raises(ValueError, match="band"):
+        plot_learning_curves_seeds(runs, tmp_path / "x.png", band="iqr")
+
+
+def test_seeds_resume_skips_finished_seeds(tmp_path, monkeypatch):
+    from sb3_r2.r2zero import R2Zero
+
+    run_ablation_seeds(tmp_path, seeds=[0], percentiles=["none"], figures=False, verbose=0, **TINY)
+    before = (seed_folder(tmp_path, 0) / "curves_rank-free.csv").read_bytes()
+    # a single-seed run copied in as seed_1 is used as it is
+    single = tmp_path.parent / f"{tmp_path.name}_single"
+    run_ablation(single, percentiles=["none"], seed=1, figures=False, verbose=0, **TINY)
+    shutil.copytree(single, seed_folder(tmp_path, 1))
+    monkeypatch.setattr(R2Zero, "learn", _no_training)
+    runs, summary = run_ablation_seeds(tmp_path, seeds=[0, 1], percentiles=["none"], figures=False, verbose=0, **TINY)
+    assert (seed_folder(tmp_path, 0) / "curves_rank-free.csv").read_bytes() == before
+    assert summary[0]["n_seeds"] == 2
+    copied = read_curves(single / "curves_rank-free.csv")
+    assert [r["mean_reward"] for r in runs[1]["rank-free"]] == [r["mean_reward"] for r in copied]
+    with pytest.raises(AssertionError, match="recomputed"):  # a new seed does train
+        run_ablation_seeds(tmp_path, seeds=[0, 1, 2], percentiles=["none"], figures=False, verbose=0, **TINY)
+
+
+def test_seeds_other_settings_refused_before_training(tmp_path, monkeypatch):
+    from sb3_r2.r2zero import R2Zero
+
+    run_ablation(seed_folder(tmp_path, 1), percentiles=["none"], seed=1, figures=False, verbose=0, **TINY)
+    monkeypatch.setattr(R2Zero, "learn", _no_training)
+    bigger = {**TINY, "total_timesteps": 54}
+    with pytest.raises(ValueError, match=r"seed_1 holds an ablation with other settings .*total_timesteps"):
+        run_ablation_seeds(tmp_path, seeds=[0, 1], percentiles=["none"], figures=False, verbose=0, **bigger)
+    assert not seed_folder(tmp_path, 0).exists()  # seed 0 was not started
+    single = tmp_path / "single"  # a single-seed folder (its settings.json has a "seed")
+    single.mkdir()
+    (single / "settings.json").write_text((seed_folder(tmp_path, 1) / "settings.json").read_text())
+    with pytest.raises(ValueError, match="single-seed"):
+        run_ablation_seeds(single, seeds=[0], percentiles=["none"], figures=False, verbose=0, **TINY)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"seeds": []}, "at least one seed"),
+        ({"seeds": [1, 1]}, "distinct"),
+        ({"seeds": [-1]}, "seed must be an integer >= 0"),
+        ({"seeds": [0.5]}, "seed must be an integer"),
+        ({"seeds": 3}, "sequence"),
+        ({"seeds": [0], "seed": 3}, "seeds="),
+        ({"seeds": [0], "block": 0}, "block"),
+        ({"seeds": [0], "simulations": 3}, "unknown"),
+        ({"seeds": [0], "percentiles": []}, "at least one setting"),
+        ({"seeds": [0], "total_timesteps": 0}, "total_timesteps"),
+    ],
+)
+def test_seeds_bad_arguments_raise(tmp_path, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        run_ablation_seeds(tmp_path / "abl", **{**TINY, "percentiles": ["none"], "verbose": 0, **kwargs})
+    assert not (tmp_path / "abl").exists()  # nothing written
+
+
+def test_quick_cli_seeds(tmp_path, capsys):
+    out = tmp_path / "abl"
+    assert main(["ablation", "--quick", "--out", str(out), "--seeds", "3", "5", "--percentiles", "none"]) == 0
+    for name in ("summary.md", "summary.csv", "learning_curves.png", "reward_proportions.png", "seed_3/curves.csv"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert (out / "learning_curves.png").read_bytes()[:4] == b"\x89PNG"
+    assert sorted(p.name for p in out.glob("seed_*")) == ["seed_3", "seed_5"]
+    assert "rank-free: iterations 1-2 over 2 seeds" in capsys.readouterr().out
+    assert main(["ablation", "--quick", "--out", str(out / "seed_3"), "--seeds", "3"]) == 2  # a single-seed folder
+    assert "single-seed" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [["--seeds"], ["--seeds", "-1"], ["--seeds", "a"], ["--seed", "0", "--seeds", "1"]])
+def test_cli_bad_seeds(tmp_path, argv):
+    with pytest.raises(SystemExit):
+        main(["ablation", "--quick", "--out", str(tmp_path), *argv])  # --quick: a missed error costs seconds
