@@ -4,16 +4,25 @@
 and 3D at 10, 20, 30 and 50 items) and writes, under ``DIR``:
 
 - ``instances/{d}d_{n}.json`` and ``solutions/{d}d_{n}_{method}.json`` (the usual file formats);
+- ``models/{d}d_{n}.zip`` and ``.json``: the R2Zero model trained for each size without a shipped model
+  (20, 30, 50 items), warm-started from the shipped 10-item model, for ``--train-budget`` CPU seconds
+  (default 1200), and its record (moves, games, CPU and wall seconds); ``training.md`` tabulates them;
 - ``results.csv``: one row per (dim, items, method, instance) with reward, seconds and flags;
 - ``results.md``: mean (± std) reward, optimality % and mean seconds per instance;
 - ``boxplot_{d}d.png`` (like fig. 5) and ``packings_{d}d.png`` (Lego vs R2, like fig. 4) when matplotlib is
   installed.
 
-A finished cell (one solutions file) is never recomputed, so an interrupted run resumes where it stopped.
-``--quick`` runs a small version in minutes. A method that found no feasible packing in time (CP-SAT with
-``extra["feasible"] = False``) scores 0, as in the paper. ``--time-limit match-r2`` gives the time-limited
-methods (CP-SAT, rectpack, ep-cpsat, r2-cpsat) the mean time per instance R2 used on the same cell, so they
-compare at equal wall-clock time.
+A finished cell (one solutions file) is never recomputed and a model's training resumes from its last
+iteration, so an interrupted run resumes where it stopped. ``--quick`` runs a small version in minutes.
+A method that found no feasible packing in time (CP-SAT with ``extra["feasible"] = False``) scores 0, as in
+the paper. ``--time-limit match-r2`` gives the time-limited methods (CP-SAT, rectpack, ep-cpsat, r2-cpsat)
+the mean time per instance R2 used on the same cell, so they compare at equal wall-clock time.
+
+The full default run is long on a small machine: about 15 hours of solving on one core of this
+repository's 2-core machine (3D-50 alone is 8.5 h, 6 of them plain MCTS with its random roll-outs), plus
+6 x 20 minutes of training; see docs/results.md for the estimate. ``--jobs J`` solves a cell's instances
+in ``J`` processes (keep ``J`` times ``--workers`` within the cores); ``--methods``, ``--sizes`` and
+``--count`` cut it down.
 """
 
 from __future__ import annotations
