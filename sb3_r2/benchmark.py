@@ -119,7 +119,7 @@ def run_benchmark(
                             limit = r2_seconds if r2_seconds is not None else 10.0
                         else:
                             limit = float(time_limit)
-                        cell_opts = replace(opts, time_limit=max(float(limit), 0.1))
+                        cell_opts = replace(cell_opts, time_limit=max(float(limit), 0.1))
                     t0 = time.perf_counter()
                     sols = solve_instances(inst, method, cell_opts, progress=progress, jobs=jobs)
                     save_solutions(path, dim, method, sols)

@@ -13,7 +13,9 @@ import torch as th
 from sb3_r2 import R2Zero
 from sb3_r2.cli import main
 from sb3_r2.common.callbacks import StopTrainingOnTimeBudget
-from sb3_r2.r2zero import sizes
+from sb3_r2.envs import load_solutions
+from sb3_r2.envs.geometry import bin_cost
+from sb3_r2.r2zero import sizes, solve
 from sb3_r2.r2zero.sizes import read_record, train_for_size
 
 th.set_num_threads(1)
@@ -131,14 +133,31 @@ def test_benchmark_trains_a_model_per_size(tiny_model, tmp_path, monkeypatch, ca
     monkeypatch.setattr("sb3_r2.r2zero.solve.default_model_path", lambda dim: init)
     out = tmp_path / "bench"
     argv = ["benchmark", "--out", str(out), "--dims", "3", "--sizes", "4", "--count", "2", "--methods", "lego", "r2", "r2-net"]
-    argv += ["--simulations", "2", "--train-budget", "1", "--train-clock", "wall", "--no-figures"]
+    argv += ["r2-cpsat", "--simulations", "2", "--train-budget", "1", "--train-clock", "wall", "--no-figures"]
+    argv += ["--workers", "1"]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     rec = json.loads((out / "models" / "3d_4.json").read_text())
     assert rec["done"] and rec["n_items"] == 4 and rec["budget_s"] == 1.0 and rec["init"] == str(init)
     assert "| 3D | 4 |" in (out / "training.md").read_text() and "| 3D | 4 |" in printed
     rows = list(csv.DictReader(open(out / "results.csv")))
-    assert {r["method"] for r in rows} == {"lego", "r2", "r2-net"} and len(rows) == 6
+    assert {r["method"] for r in rows} == {"lego", "r2", "r2-net", "r2-cpsat"} and len(rows) == 8
+    # r2-cpsat starts from the same R2 packing as r2, i.e. from the cell's model (not the shipped one)
+    r2 = load_solutions(out / "solutions" / "3d_4_r2.json")[2]
+    r2_cpsat = load_solutions(out / "solutions" / "3d_4_r2-cpsat.json")[2]
+    assert [s.extra["r2_cost"] for s in r2_cpsat] == [bin_cost((s.positions + s.sizes).max(axis=0)) for s in r2]
+    cell_model = str(out / "models" / "3d_4.zip")
+    seen: list[str | None] = []
+    solve_r2 = solve.solve_r2
+
+    def spy(items, dim, opts):
+        seen.append(opts.model)
+        return solve_r2(items, dim, opts)
+
+    monkeypatch.setattr(solve, "solve_r2", spy)
+    (out / "solutions" / "3d_4_r2-cpsat.json").unlink()
+    assert main(argv) == 0
+    assert seen == [cell_model, cell_model]
     # the r2 methods read the cell's model: remove it and they fail, lego does not care
     (out / "models" / "3d_4.zip").unlink()
     (out / "solutions" / "3d_4_r2.json").unlink()
