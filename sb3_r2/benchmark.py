@@ -174,17 +174,21 @@ def write_training_table(out: str) -> str:
     recs = [r for r in (read_record(os.path.join(folder, f)) for f in names) if r is not None and r.get("done")]
     if not recs:
         return ""
-    lines = [
-        "| dim | items | budget | spent | wall s | moves | games | simulations | warm start |",
-        "|---|---|---|---|---|---|---|---|---|",
+    header = ["dim", "items", "budget", "spent", "wall s", "moves", "games", "simulations", "warm start"]
+    body = [
+        [f"{r['dim']}D", r["n_items"], f"{r['budget_s']:.0f} {r['clock']} s", f"{r['spent_s']:.0f} s", f"{r['wall_s']:.0f}"]
+        + [r["moves"], r["games"], r["n_simulations"], os.path.basename(r["init"])]
+        for r in sorted(recs, key=lambda r: (r["dim"], r["n_items"]))
     ]
-    for r in sorted(recs, key=lambda r: (r["dim"], r["n_items"])):
-        lines.append(
-            f"| {r['dim']}D | {r['n_items']} | {r['budget_s']:.0f} {r['clock']} s | {r['spent_s']:.0f} s | {r['wall_s']:.0f} "
-            f"| {r['moves']} | {r['games']} | {r['n_simulations']} | {os.path.basename(r['init'])} |"
-        )
+    return _write_markdown(os.path.join(out, "training.md"), header, body)
+
+
+def _write_markdown(path: str, header: list[str], body: list[list]) -> str:
+    """Write a markdown table to ``path`` and return it."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in body]
     table = "\n".join(lines) + "\n"
-    with open(os.path.join(out, "training.md"), "w") as f:
+    with open(path, "w") as f:
         f.write(table)
     return table
 
@@ -197,18 +201,14 @@ def write_tables(out: str, rows: list[dict]) -> str:
     cells: dict[tuple, list[dict]] = {}
     for r in rows:
         cells.setdefault((r["dim"], r["n_items"], r["method"]), []).append(r)
-    lines = ["| dim | items | method | mean reward (± std) | optimal % | seconds / instance |", "|---|---|---|---|---|---|"]
+    body = []
     for (dim, n, method), rs in cells.items():
         rew = np.array([r["reward"] for r in rs])
         sec = np.array([r["seconds"] for r in rs])
-        lines.append(
-            f"| {dim}D | {n} | {method} | {rew.mean():.3f} (± {rew.std():.3f}) | {100 * np.mean(rew >= 1 - 1e-9):.0f} "
-            f"| {sec.mean():.2f} |"
-        )
-    table = "\n".join(lines) + "\n"
-    with open(os.path.join(out, "results.md"), "w") as f:
-        f.write(table)
-    return table
+        optimal = f"{100 * np.mean(rew >= 1 - 1e-9):.0f}"
+        body.append([f"{dim}D", n, method, f"{rew.mean():.3f} (± {rew.std():.3f})", optimal, f"{sec.mean():.2f}"])
+    header = ["dim", "items", "method", "mean reward (± std)", "optimal %", "seconds / instance"]
+    return _write_markdown(os.path.join(out, "results.md"), header, body)
 
 
 def write_figures(out: str, rows: list[dict], sizes: list[int], methods: list[str]) -> list[str]:
