@@ -356,3 +356,27 @@ def test_ladder_of_cheaper_bins_improves_on_the_heuristic_and_stays_feasible():
     assert check_packing(items, res.positions, res.sizes) == []
     assert res.extra["feasible"] is True and res.extra["source"] == "cpsat"
     assert res.extra["bound"] <= res.extra["objective"] == _cost(res.positions, res.sizes) < lego_cost
+
+
+def test_3d_tries_a_roomy_bin_first_then_the_least_cost_bins(monkeypatch):
+    """A first packing in a bin with spare volume (short limits at 30-50 items), then the cube; a cheaper hint skips it."""
+    from sb3_r2.baselines import cpsat
+
+    tried: list[tuple[int, ...]] = []
+    build = cpsat._build_fixed
+
+    def spy(items, ext, support, **kwargs):
+        tried.append(tuple(ext))
+        return build(items, ext, support, **kwargs)
+
+    monkeypatch.setattr(cpsat, "_build_fixed", spy)
+    items = generate(3, 12, 10, 5)
+    vol = int(np.prod(items, axis=1).sum())
+    res = solve_cpsat(items, 3, time_limit=5.0, workers=1)
+    assert check_packing(items, res.positions, res.sizes) == []
+    assert np.prod(tried[0]) >= cpsat.ROOMY_SLACKS[0] * vol  # the roomy bin
+    assert bin_cost(np.array(tried[1])) == cost_lower_bound(items)  # then a least-cost bin
+    # with a hint cheaper than any roomy bin, the first bin tried is a least-cost one
+    tried.clear()
+    solve_cpsat(items, 3, time_limit=5.0, workers=1, hint=(res.positions, res.sizes))
+    assert not tried or np.prod(tried[0]) < cpsat.ROOMY_SLACKS[0] * vol

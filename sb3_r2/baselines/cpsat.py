@@ -29,25 +29,29 @@ enumeration*: a bin of fixed extents turns the problem into a feasibility model 
 fixed domains (:func:`_build_fixed`: same constraints, only the rotations that fit, constant cumulative
 capacities, stronger symmetry breaking), which CP-SAT solves far more easily. The candidate bins
 (:func:`_bins`: one per symmetry class, volume at least the items') are tried in this order, each with a
-share of the time limit: (1) the least-cost bins (up to ``FIXED_BIN_SHARE``): a packing there is optimal
-and returned at once; (2) a roomy bin (the cheapest with 10 % spare volume, else 30 %, ...) for a first
-packing; (3) ever cheaper bins, roomiest first, each for ``LADDER_STEP`` of the time, until
-``LADDER_END``. Bins proved infeasible raise the lower bound (the cheapest bin not proved infeasible);
+share of the time limit: (0) a bin with 60 % spare volume (``ROOMY_SLACKS``, up to ``ROOMY_SHARE``), so
+that even a limit of a few seconds at 30-50 items ends with a packing (such a bin takes 0.1-2.5 s there,
+a near-full one far longer); (1) the least-cost bins (up to ``FIXED_BIN_SHARE``): a packing there is
+optimal and returned at once; (2) a bin with little spare volume (the cheapest with 10 % spare, else 30 %,
+...) for a good packing; (3) ever cheaper bins, roomiest first, each for ``LADDER_STEP`` of the time,
+until ``LADDER_END``. Bins no cheaper than the best packing so far (or the hint) are skipped. Bins
+proved infeasible raise the lower bound (the cheapest bin not proved infeasible);
 when it meets the best packing's cost that packing is optimal. The optimisation model then gets the rest
 of the time with the best packing as its complete hint (in 3D without one, the Lego packing) and that
 lower bound. 2D keeps the optimisation model alone, which is already strong there.
 
-Measured with ``benchmarks/bench_cpsat.py`` (2 workers, generated instances of side 10, 5 per size, time
-limit 30 s, ``nice -n 10`` on a 2-core machine shared with other jobs at load 5-8, so CP-SAT got about
-0.65 of a core: ``mean cpu s`` is the fairer figure), with support:
-2D is proved optimal at 10/20/30/50 items in 0.15/0.6/1.0/8 s (0.1/0.4/0.65/5.3 CPU s; the 2D model is
-unchanged, about 4 s at 50 items on an idle machine); 3D at 10 items in 0.2 s (0.15 CPU s), by the first
-fixed bin. 3D at 20 items: 1 of 5 proved optimal (in 2 s), the other 4 at cost 314 (reward 0.955), mean
-0.964, 24 s (15.6 CPU s); before the bin enumeration 0 of 5 and mean 0.942 (0.89-0.955). Without support,
-3D at 50 items: mean 0.90 (0.85-0.94, none optimal), 30 s (19.9 CPU s); a first version that tried only
-the cube (10 s) and then the optimisation model reached 0.81 (0.74-0.89) there.
-Command: ``nice -n 10 python benchmarks/bench_cpsat.py --dim 3 --n-items 20 --count 5 --time-limit 30
---workers 2`` (``--dim 2 --n-items 10 20 30 50``, ``--no-support``).
+Measured with ``benchmarks/bench_cpsat.py`` (2 workers, generated instances of side 10, seed 0, load 1-2
+unless said), with support: 3D at 10 items all 10 proved optimal in 0.21 s on average (0.31 CPU s), by the
+first least-cost bin (``--count 10 --time-limit 5``); 3D at 20 items, 30 s: 2 of 5 proved optimal (in 0.7
+and 4.9 s), the others at 0.955-0.968, mean 0.977 (the reference this model had to match: 1-3 of 5 and
+about 0.97); before the bin enumeration 0 of 5 and mean 0.942. Without support, 3D at 50 items, 30 s:
+0.943-0.952, mean 0.946 (reference 0.94-0.955). 2D, whose model is unchanged, is proved optimal at
+10/20/30/50 items in 0.15/0.6/1.0/8 s at load 5-8 (0.1/0.4/0.65/5.3 CPU s; about 4 s at 50 items on an
+idle machine). With the short limits of an equal-time benchmark (R2's time, 10 instances each), the roomy
+first bin matters: 3D-20/30/50 in 1.9/2.4/6.4 s gave 0.915/0.357/0.286 with it and 0.885/0/0 without.
+Commands: ``python benchmarks/bench_cpsat.py --dim 3 --n-items 20 --count 5 --time-limit 30 --workers 2``
+(``--n-items 10 --count 10 --time-limit 5``; ``--n-items 50 --no-support``; ``--dim 2 --n-items 10 20 30
+50``).
 
 If CP-SAT finds no packing in time, the result is the hint when one was given (``extra["feasible"]``
 True, ``extra["source"] == "hint"``); otherwise it is the Lego heuristic's packing with
@@ -72,6 +76,8 @@ from sb3_r2.envs.geometry import bin_cost, check_packing, orientations
 __all__ = ["DEFAULT_TIME_LIMIT", "cost_lower_bound", "solve", "solve_cpsat"]
 
 DEFAULT_TIME_LIMIT = 10.0
+ROOMY_SHARE = 0.4  # 3D: the time limit's share, at most, for a first packing in a roomy bin
+ROOMY_SLACKS = (1.6, 2.0)  # 3D: spare volume of those roomy bins (1.6: 60 % more than the items')
 FIXED_BIN_SHARE = 0.25  # 3D: share of the time limit, at most, for the least-cost bins
 LADDER_START = 0.25  # 3D: share for a roomy bin's first packing
 LADDER_STEP = 0.1  # 3D: share for each cheaper bin after it
@@ -639,16 +645,24 @@ def solve_cpsat(
 
         if bins:
             vol = int(np.prod(items, axis=1).sum())
+            # 0. a packing in hand first, in a bin with 60 % spare volume (skipped when the hint is cheaper):
+            #    at 30-50 items neither near-full bins nor the optimisation model find one in a few seconds,
+            #    while such a roomy bin takes 0.1-2.5 s, so short (equal-time) limits still get a result
+            for slack in ROOMY_SLACKS:
+                run_until(t0 + ROOMY_SHARE * time_limit, [e for c, v, e in bins if v >= slack * vol][:1], time_limit, True)
+                if best is not None:
+                    break
             # 1. the least-cost bins: a packing there is optimal
             least = bins[0][0]
-            run_until(t0 + FIXED_BIN_SHARE * time_limit, [e for c, _, e in bins if c == least], time_limit, True)
-            # 2. a roomy bin for a first packing, then ever cheaper bins, each for a short time
-            if best is None:
-                for slack in (1.1, 1.3, 1.6, 2.0):
-                    start = [e for c, v, e in bins if v >= slack * vol and e not in tried][:1]
-                    run_until(t0 + LADDER_END * time_limit, start, LADDER_START * time_limit, True)
-                    if best is not None:
-                        break
+            until = min(time.perf_counter() + FIXED_BIN_SHARE * time_limit, t0 + LADDER_END * time_limit)
+            run_until(until, [e for c, _, e in bins if c == least], time_limit, True)
+            # 2. a bin with little spare volume for a good packing, then ever cheaper bins, each for a short time
+            for slack in (1.1, 1.3, 1.6, 2.0):
+                before = best_cost
+                start = [e for c, v, e in bins if v >= slack * vol and e not in tried][:1]
+                run_until(t0 + LADDER_END * time_limit, start, LADDER_START * time_limit, True)
+                if best_cost < before:
+                    break
             if best is not None:
                 # roomiest first: of equal cost the most cube-like, and mostly the dearest first
                 down = [e for c, v, e in sorted(bins, key=lambda t: (-t[1], t[0], t[2])) if c < best_cost]
