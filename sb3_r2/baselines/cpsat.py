@@ -228,26 +228,10 @@ def _build(
     m.add(cost >= lb_cost)
     m.minimize(cost)
 
-    # No overlap.
-    if dim == 2:
-        m.add_no_overlap_2d([ivl[i][0] for i in range(n)], [ivl[i][1] for i in range(n)])
-    else:
-        for i in range(n):
-            for j in range(i + 1, n):
-                lits = []
-                for a in range(3):
-                    # two items too long to sit side by side along an axis in any bin within the bounds
-                    if int(items[i].min() + items[j].min()) > ub_e[a]:
-                        continue
-                    pair = []
-                    for u, v in ((i, j), (j, i)):
-                        b = m.new_bool_var(f"sep{u}_{v}_{a}")
-                        m.add(pos[u][a] + size[u][a] <= pos[v][a]).only_enforce_if(b)
-                        mdl.sep[u, v, a] = b
-                        pair.append(b)
-                    m.add_at_most_one(pair)
-                    lits += pair
-                m.add_bool_or(lits)
+    # No overlap; two items too long to sit side by side along an axis in any bin within the bounds never do.
+    mdl.sep = _add_no_overlap(
+        m, pos, size, ivl, lambda i, j, a: int(items[i].min() + items[j].min()) > ub_e[a], at_most_one=True
+    )
     if redundant:
         # Items crossing a line (plane) along one axis fit in the bin's cross-section there.
         if dim == 2:
@@ -308,6 +292,46 @@ def _build(
         if dim == 3:
             m.add(ext[0] >= ext[1])
     return mdl
+
+
+def _add_no_overlap(
+    m: cp_model.CpModel,
+    pos: list[list[Any]],
+    size: list[list[Any]],
+    ivl: list[list[Any]],
+    apart_impossible: Any,
+    *,
+    at_most_one: bool,
+) -> dict[tuple[int, int, int], Any]:
+    """No two items overlap: ``AddNoOverlap2D`` in 2D; in 3D, per pair, "``u`` before ``v`` along some axis".
+
+    :param apart_impossible: ``(i, j, axis) -> bool``, True when ``i`` and ``j`` can never sit side by side
+        along ``axis`` (that axis gets no literals).
+    :param at_most_one: also forbid "both before each other" per pair and axis (a redundant constraint).
+    :return: the separation literals ``{(u, v, axis): b}`` (3D; empty in 2D).
+    """
+    n, dim = len(pos), len(pos[0])
+    sep: dict[tuple[int, int, int], Any] = {}
+    if dim == 2:
+        m.add_no_overlap_2d([ivl[i][0] for i in range(n)], [ivl[i][1] for i in range(n)])
+        return sep
+    for i in range(n):
+        for j in range(i + 1, n):
+            lits = []
+            for a in range(3):
+                if apart_impossible(i, j, a):
+                    continue
+                pair = []
+                for u, v in ((i, j), (j, i)):
+                    b = m.new_bool_var(f"sep{u}_{v}_{a}")
+                    m.add(pos[u][a] + size[u][a] <= pos[v][a]).only_enforce_if(b)
+                    sep[u, v, a] = b
+                    pair.append(b)
+                if at_most_one:
+                    m.add_at_most_one(pair)
+                lits += pair
+            m.add_bool_or(lits)
+    return sep
 
 
 def _bins(items: np.ndarray, support: bool, ub_cost: int) -> list[tuple[int, int, tuple[int, ...]]]:
@@ -396,22 +420,7 @@ def _build_fixed(items: np.ndarray, ext: tuple[int, ...], support: bool, *, symm
         size.append(ss)
         ivl.append(iv)
     least = [o.min(axis=0) for o in orient]  # per item and axis, its least size over the allowed rotations
-    sep: dict[tuple[int, int, int], Any] = {}
-    if dim == 2:
-        m.add_no_overlap_2d([ivl[i][0] for i in range(n)], [ivl[i][1] for i in range(n)])
-    else:
-        for i in range(n):
-            for j in range(i + 1, n):
-                lits = []
-                for a in range(3):
-                    if int(least[i][a] + least[j][a]) > E[a]:
-                        continue
-                    for u, v in ((i, j), (j, i)):
-                        b = m.new_bool_var(f"sep{u}_{v}_{a}")
-                        m.add(pos[u][a] + size[u][a] <= pos[v][a]).only_enforce_if(b)
-                        sep[u, v, a] = b
-                        lits.append(b)
-                m.add_bool_or(lits)
+    sep = _add_no_overlap(m, pos, size, ivl, lambda i, j, a: int(least[i][a] + least[j][a]) > E[a], at_most_one=False)
     for a in range(dim):
         rest = [k for k in range(dim) if k != a]
         dem = []
