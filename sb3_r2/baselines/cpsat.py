@@ -256,33 +256,11 @@ def _build(
                     dem.append(d)
                 m.add_cumulative([ivl[i][a] for i in range(n)], dem, cap)
 
-    # Centre-of-gravity support.
+    # Centre-of-gravity support; two items too long to stack in any bin within the bounds never are.
     if support:
-        for i in range(n):
-            f = m.new_bool_var(f"floor{i}")
-            m.add(pos[i][g] == 0).only_enforce_if(f)
-            m.add(pos[i][g] >= 1).only_enforce_if(~f)
-            mdl.floor[i] = f
-            lits = [f]
-            for j in range(n):
-                if j == i or int(items[i].min() + items[j].min()) > ub_e[g]:
-                    continue  # cannot be stacked in any bin within the bounds
-                s = m.new_bool_var(f"on{i}_{j}")
-                m.add(pos[i][g] == pos[j][g] + size[j][g]).only_enforce_if(s)
-                for a in range(g):
-                    c2 = 2 * pos[i][a] + size[i][a]
-                    m.add(2 * pos[j][a] <= c2).only_enforce_if(s)
-                    m.add(c2 <= 2 * pos[j][a] + 2 * size[j][a]).only_enforce_if(s)
-                if dim == 3:
-                    # resting on j: above it, and overlapping it horizontally (the centre is over j)
-                    m.add_implication(s, mdl.sep[j, i, g])
-                    for a in range(g):
-                        for key in ((i, j, a), (j, i, a)):
-                            if key in mdl.sep:
-                                m.add_implication(s, ~mdl.sep[key])
-                mdl.rests[i, j] = s
-                lits.append(s)
-            m.add_bool_or(lits)
+        mdl.floor, mdl.rests = _add_support(
+            m, pos, size, mdl.sep, lambda i, j: int(items[i].min() + items[j].min()) > ub_e[g]
+        )
 
     if symmetry:
         k = int(np.argmax(np.prod(items, axis=1)))
@@ -332,6 +310,49 @@ def _add_no_overlap(
                 lits += pair
             m.add_bool_or(lits)
     return sep
+
+
+def _add_support(
+    m: cp_model.CpModel, pos: list[list[Any]], size: list[list[Any]], sep: dict[tuple[int, int, int], Any], cannot_stack: Any
+) -> tuple[dict[int, Any], dict[tuple[int, int], Any]]:
+    """Centre-of-gravity support: every item is on the floor or rests on some ``j`` (``s_ij``: its bottom on
+    ``j``'s top and the centre of its footprint within ``j``'s closed footprint).
+
+    :param sep: the separation literals of :func:`_add_no_overlap` (3D): resting on ``j`` implies being above
+        it and overlapping it horizontally.
+    :param cannot_stack: ``(i, j) -> bool``, True when ``i`` can never rest on ``j`` (no literal for the pair).
+    :return: ``(floor literal per item, s_ij per pair)``.
+    """
+    n, dim = len(pos), len(pos[0])
+    g = dim - 1
+    floor: dict[int, Any] = {}
+    rests: dict[tuple[int, int], Any] = {}
+    for i in range(n):
+        f = m.new_bool_var(f"floor{i}")
+        m.add(pos[i][g] == 0).only_enforce_if(f)
+        m.add(pos[i][g] >= 1).only_enforce_if(~f)
+        floor[i] = f
+        lits = [f]
+        for j in range(n):
+            if j == i or cannot_stack(i, j):
+                continue
+            s = m.new_bool_var(f"on{i}_{j}")
+            m.add(pos[i][g] == pos[j][g] + size[j][g]).only_enforce_if(s)
+            for a in range(g):
+                c2 = 2 * pos[i][a] + size[i][a]
+                m.add(2 * pos[j][a] <= c2).only_enforce_if(s)
+                m.add(c2 <= 2 * pos[j][a] + 2 * size[j][a]).only_enforce_if(s)
+            if dim == 3:
+                if (j, i, g) in sep:
+                    m.add_implication(s, sep[j, i, g])
+                for a in range(g):
+                    for key in ((i, j, a), (j, i, a)):
+                        if key in sep:
+                            m.add_implication(s, ~sep[key])
+            rests[i, j] = s
+            lits.append(s)
+        m.add_bool_or(lits)
+    return floor, rests
 
 
 def _bins(items: np.ndarray, support: bool, ub_cost: int) -> list[tuple[int, int, tuple[int, ...]]]:
@@ -435,29 +456,7 @@ def _build_fixed(items: np.ndarray, ext: tuple[int, ...], support: bool, *, symm
             dem.append(d)
         m.add_cumulative([ivl[i][a] for i in range(n)], dem, math.prod(E[k] for k in rest))
     if support:
-        for i in range(n):
-            f = m.new_bool_var(f"floor{i}")
-            m.add(pos[i][g] == 0).only_enforce_if(f)
-            m.add(pos[i][g] >= 1).only_enforce_if(~f)
-            lits = [f]
-            for j in range(n):
-                if j == i or int(least[i][g] + least[j][g]) > E[g]:
-                    continue
-                s = m.new_bool_var(f"on{i}_{j}")
-                m.add(pos[i][g] == pos[j][g] + size[j][g]).only_enforce_if(s)
-                for a in range(g):
-                    c2 = 2 * pos[i][a] + size[i][a]
-                    m.add(2 * pos[j][a] <= c2).only_enforce_if(s)
-                    m.add(c2 <= 2 * pos[j][a] + 2 * size[j][a]).only_enforce_if(s)
-                if dim == 3:
-                    if (j, i, g) in sep:
-                        m.add_implication(s, sep[j, i, g])
-                    for a in range(g):
-                        for key in ((i, j, a), (j, i, a)):
-                            if key in sep:
-                                m.add_implication(s, ~sep[key])
-                lits.append(s)
-            m.add_bool_or(lits)
+        _add_support(m, pos, size, sep, lambda i, j: int(least[i][g] + least[j][g]) > E[g])
     if symmetry:  # mirror images along the free axes, and permutations of free axes of equal extent
         free = list(range(g)) if support else list(range(dim))
         k = int(np.argmax(np.prod(items, axis=1)))
