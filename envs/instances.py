@@ -147,16 +147,17 @@ def save_instances(path: str | os.PathLike, instances: InstanceSet) -> None:
         "dim": instances.dim,
         "instances": [{"id": i, "items": np.asarray(x).tolist()} for i, x in zip(instances.ids, instances.items)],
     }
-    _write_json(path, data)
+    write_json_atomic(path, data)
 
 
-def _write_json(path: str | os.PathLike, data: dict[str, Any]) -> None:
+def write_json_atomic(path: str | os.PathLike, data: dict[str, Any], *, indent: int | None = None) -> None:
+    """Write ``data`` as JSON to ``path`` through a temporary file, so a reader never sees half a file."""
     d = os.path.dirname(os.fspath(path))
     if d:
         os.makedirs(d, exist_ok=True)
     tmp = f"{os.fspath(path)}.tmp"
     with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(data, f)
+        json.dump(data, f, indent=indent)
     os.replace(tmp, path)  # never leave a half-written file behind
 
 
@@ -169,7 +170,7 @@ def save_solutions(path: str | os.PathLike, dim: int, solver: str, solutions: li
             for i in range(len(s.positions))
         ]
         out.append({"id": s.id, "placements": placements, "reward": float(s.reward), "seconds": float(s.seconds), **s.extra})
-    _write_json(path, {"format": SOLUTIONS_FORMAT, "dim": dim, "solver": solver, "solutions": out})
+    write_json_atomic(path, {"format": SOLUTIONS_FORMAT, "dim": dim, "solver": solver, "solutions": out})
 
 
 def load_solutions(path: str | os.PathLike) -> tuple[int, str, list[Solution]]:

@@ -20,6 +20,7 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_r2.common.callbacks import StopTrainingOnTimeBudget
+from sb3_r2.envs.instances import write_json_atomic
 
 __all__ = ["TrainingRecord", "train_for_size"]
 
@@ -29,9 +30,9 @@ TrainingRecord = dict[str, Any]
 class _Checkpoint(BaseCallback):
     """After each iteration's update (at the next ``on_rollout_start``), write model, ``D`` and the budget spent."""
 
-    def __init__(self, partial: Path, budget: StopTrainingOnTimeBudget, record: TrainingRecord) -> None:
+    def __init__(self, target: Path, budget: StopTrainingOnTimeBudget, record: TrainingRecord) -> None:
         super().__init__()
-        self.partial, self.budget, self.record = partial, budget, record
+        self.target, self.budget, self.record = target, budget, record
         self._first = True
         self._wall0, self._t0 = float(record["wall_s"]), time.perf_counter()
 
@@ -40,30 +41,32 @@ class _Checkpoint(BaseCallback):
             self._first = False
             return
         self.record["wall_s"] = self._wall0 + time.perf_counter() - self._t0
-        write_checkpoint(self.model, self.partial, self.record, self.budget.spent)
+        write_checkpoint(self.model, self.target, self.record, self.budget.spent)
 
     def _on_step(self) -> bool:
         return True
 
 
 def _paths(target: Path) -> tuple[Path, Path, Path]:
+    """The checkpoint (model, replay ``D``) and the record of the model to be written at ``target``."""
     stem = target.with_suffix("")
     return Path(f"{stem}.partial.zip"), Path(f"{stem}.partial.replay.pkl"), Path(f"{stem}.json")
 
 
-def write_checkpoint(model: Any, partial: Path, record: TrainingRecord, spent: float) -> None:
-    _, replay, meta = _paths(Path(str(partial).removesuffix(".partial.zip") + ".zip"))
+def _write_record(model: Any, meta: Path, record: TrainingRecord, spent: float) -> TrainingRecord:
+    full = {**record, "spent_s": spent, "moves": int(model.num_timesteps), "games": int(model._episode_num)}
+    write_json_atomic(meta, full, indent=1)
+    return full
+
+
+def write_checkpoint(model: Any, target: Path, record: TrainingRecord, spent: float) -> None:
+    """Write the checkpoint of the run that will produce ``target``, each file replaced whole."""
+    partial, replay, meta = _paths(target)
     model.save(str(partial) + ".tmp.zip")
     os.replace(str(partial) + ".tmp.zip", partial)
     model.save_replay_buffer(str(replay) + ".tmp")
     os.replace(str(replay) + ".tmp", replay)
-    _write_json(meta, {**record, "spent_s": spent, "moves": int(model.num_timesteps), "games": int(model._episode_num)})
-
-
-def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=1) + "\n")
-    os.replace(tmp, path)
+    _write_record(model, meta, record, spent)
 
 
 def read_record(target: str | os.PathLike) -> TrainingRecord | None:
@@ -152,15 +155,15 @@ def train_for_size(
         t0 = time.perf_counter()
         if spent < budget.seconds:
             # the move count is only an upper bound: the budget callback ends training
-            model.learn(10**12, callback=[budget, _Checkpoint(partial, budget, record)], reset_num_timesteps=spent == 0)
+            model.learn(10**12, callback=[budget, _Checkpoint(target, budget, record)], reset_num_timesteps=spent == 0)
             spent = budget.spent
         record["wall_s"] = wall + time.perf_counter() - t0
         record["done"] = True
         model.save(target)
-        _write_json(meta, {**record, "spent_s": spent, "moves": int(model.num_timesteps), "games": int(model._episode_num)})
+        done = _write_record(model, meta, record, spent)
         for p in (partial, replay):
             p.unlink(missing_ok=True)
     finally:
         th.set_num_threads(before)
         env.close()
-    return json.loads(meta.read_text())
+    return done
