@@ -59,10 +59,9 @@ def main() -> None:
         print(f"\nr2 with {args.simulations} simulations: shipped model against the size's own model\n")
         for n in args.sizes:
             inst = test_set(args.out, args.dim, n, args.count, args.seed)
-            own = models.get(str(n))
-            for name, path in [(f"{SHIPPED_SIZE} (shipped)", models[f"{SHIPPED_SIZE} (shipped)"]), (str(n), own)]:
-                if path is None or (name == str(n) and n == SHIPPED_SIZE):
-                    continue
+            shipped = f"{SHIPPED_SIZE} (shipped)"
+            pairs = [(shipped, models[shipped])] + ([(str(n), models[str(n)])] if str(n) in models else [])
+            for name, path in pairs:
                 sols = solve_instances(inst, "r2", SolveOptions(model=path, simulations=args.simulations))
                 r = np.array([s.reward for s in sols])
                 print(f"{args.dim}D-{n}, model {name}: {r.mean():.3f} (± {r.std():.3f}), optimal {np.mean(r >= 1 - 1e-9):.0%}")
