@@ -201,6 +201,11 @@ class BinPackEnv(gym.Env):
             return BinPackState(
                 inst, placed, pos, size, order, t, extents, placed_volume, np.zeros(0, np.int64), empty, empty, 0
             )
+        rows, cpos, ext, m = self._candidates(inst, placed, pos, size, extents)
+        return BinPackState(inst, placed, pos, size, order, t, extents, placed_volume, rows, cpos, ext, m)
+
+    def _candidates(self, inst: _Instance, placed, pos, size, extents) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """The legal moves (at most ``K``): orientation rows, positions, extents after each, and the count before pruning."""
         rows, cpos = candidate_placements(
             pos, size, placed, inst.o_size, inst.o_item, inst.cls, support=self.support, flat=self.dim == 2
         )
@@ -210,7 +215,7 @@ class BinPackEnv(gym.Env):
             # keep the K cheapest moves; a stable sort makes ties follow generation order
             keep = np.sort(np.argsort(self._cost(ext), kind="stable")[: self.max_candidates])
             rows, cpos, ext = rows[keep], cpos[keep], ext[keep]
-        return BinPackState(inst, placed, pos, size, order, t, extents, placed_volume, rows, cpos, ext, m)
+        return rows, cpos, ext, m
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -255,6 +260,28 @@ class BinPackEnv(gym.Env):
         if not isinstance(state, BinPackState):
             raise TypeError(f"expected a BinPackState, got {type(state).__name__}")
         self._s = state
+
+    def random_playout(self, state: BinPackState, rng: np.random.Generator) -> float:
+        """Play uniformly random legal moves from ``state`` to the end and return the reward still to come.
+
+        The plain MCTS roll-out (:func:`sb3_r2.common.mcts.random_rollout_evaluator` uses it when present):
+        the same moves, the same draws (``rng.integers(n_legal)`` per move) and the same reward as stepping
+        a copy of the env, without building states and observations that a roll-out never looks at. The
+        env's own state is left unchanged.
+        """
+        inst, n = state.inst, len(state.inst.items)
+        if state.t >= n:
+            return 0.0
+        placed, pos, size = state.placed.copy(), state.pos.copy(), state.size.copy()
+        rows, cpos, ext, extents = state.cand_row, state.cand_pos, state.cand_ext, state.extents
+        for t in range(state.t, n):
+            a = int(rng.integers(len(rows)))
+            row = rows[a]
+            it = inst.o_item[row]
+            placed[it], pos[it], size[it], extents = True, cpos[a], inst.o_size[row], ext[a]
+            if t + 1 < n:
+                rows, cpos, ext, _ = self._candidates(inst, placed, pos, size, extents)
+        return float(inst.ideal_cost / float(self._cost(extents)))
 
     # ------------------------------------------------------------------ MDP
     def action_masks(self) -> np.ndarray:

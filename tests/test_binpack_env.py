@@ -285,3 +285,30 @@ def test_observation_features_match_their_definition(dim):
         np.testing.assert_allclose(a[:m, 3 * dim + 3], vol / inst.total_volume, rtol=1e-6)
         np.testing.assert_array_equal(a[m:], 0.0)
         obs, *_ = env.step(step % m)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    dim=st.sampled_from([2, 3]),
+    n_items=st.integers(1, 14),
+    depth=st.floats(0.0, 1.0),
+    seed=st.integers(0, 2**16),
+    support=st.booleans(),
+    max_candidates=st.sampled_from([None, 1, 3]),
+)
+def test_random_playout_equals_stepping_random_moves(dim, n_items, depth, seed, support, max_candidates):
+    # plain MCTS roll-outs take this fast path; it must be the stepped roll-out, draw for draw
+    env = BinPackEnv(dim=dim, n_items=n_items, support=support, max_candidates=max_candidates)
+    rng = np.random.default_rng(seed)
+    env.reset(options={"items": generate(dim, n_items, 4, rng)})
+    for _ in range(int(depth * n_items)):
+        env.step(int(rng.integers(len(env.get_state().cand_row))))
+    start = env.get_state()
+    fast = env.random_playout(start, np.random.default_rng(seed + 1))
+    assert env.get_state() is start and isinstance(fast, float)
+    stepped, done, draws = 0.0, start.t == n_items, np.random.default_rng(seed + 1)
+    while not done:
+        legal = np.flatnonzero(env.action_masks())
+        _, r, done, _, _ = env.step(int(legal[draws.integers(len(legal))]))
+        stepped += r
+    assert fast == stepped

@@ -149,14 +149,21 @@ def as_simulator(env: Any) -> Any:
 def random_rollout_evaluator(simulator: Any, terminal_value: TerminalValue, rng: np.random.Generator) -> LeafEvaluator:
     """Plain MCTS leaf evaluation (appendix B): uniform priors, one uniformly random roll-out per leaf.
 
-    :param simulator: the search simulator (see :func:`as_simulator`).
+    :param simulator: the search simulator (see :func:`as_simulator`). One with a
+        ``random_playout(state, rng) -> float`` method (the reward still to come after uniformly random
+        moves, drawn as ``rng.integers(n_legal)``, like ``BinPackEnv``'s) plays the roll-outs itself;
+        otherwise they are stepped here.
     :param terminal_value: maps the roll-out's final MDP return to a value.
     :param rng: roll-out randomness.
     """
+    playout = getattr(simulator, "random_playout", None)
 
     def evaluate(obs: list[Any], states: list[Any], returns: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         final = np.empty(len(states))
         for i, state in enumerate(states):
+            if playout is not None:
+                final[i] = float(returns[i]) + playout(state, rng)
+                continue
             simulator.set_state(state)
             ret, done = float(returns[i]), False
             while not done:
