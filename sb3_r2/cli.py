@@ -13,6 +13,7 @@ import os
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -77,6 +78,13 @@ def _solve_one(method: str, dim: int, opts: SolveOptions, iid: str, items: np.nd
     return Solution(iid, np.asarray(res.positions), np.asarray(res.sizes), reward, seconds, dict(res.extra))
 
 
+def _warm_up(method: str, dim: int, opts: SolveOptions) -> None:
+    """Solve a two-item instance, untimed and discarded, so that the first timed instance of a process does not
+    pay for loading a model file or compiling the env's kernels (the model is cached per process)."""
+    items = np.ones((2, dim), dtype=np.int64)
+    get_method(method)(items, dim, replace(opts, simulations=min(opts.simulations, 4)))
+
+
 def solve_instances(
     instances: InstanceSet, method: str, opts: SolveOptions, *, progress: bool = False, jobs: int = 1
 ) -> list[Solution]:
@@ -98,6 +106,7 @@ def solve_instances(
     out: list[Solution] = []
     try:
         if jobs <= 1 or n <= 1:
+            _warm_up(method, instances.dim, opts)
             for iid, items in zip(instances.ids, instances.items):
                 out.append(_solve_one(method, instances.dim, opts, iid, items))
                 if bar is not None:
@@ -107,7 +116,12 @@ def solve_instances(
             from concurrent.futures import ProcessPoolExecutor
 
             # spawn: torch and OpenMP do not survive fork in a process that has used them
-            with ProcessPoolExecutor(max_workers=min(jobs, n), mp_context=mp.get_context("spawn")) as pool:
+            with ProcessPoolExecutor(
+                max_workers=min(jobs, n),
+                mp_context=mp.get_context("spawn"),
+                initializer=_warm_up,
+                initargs=(method, instances.dim, opts),
+            ) as pool:
                 args = zip(instances.ids, instances.items)
                 futures = [pool.submit(_solve_one, method, instances.dim, opts, iid, items) for iid, items in args]
                 for f in futures:

@@ -85,3 +85,24 @@ def test_jobs_give_the_same_packings(tmp_path, instances_file):
     assert [s.id for s in sols[2]] == load_instances(instances_file).ids
     for a, b in zip(sols[1], sols[2]):
         assert np.array_equal(a.positions, b.positions) and np.array_equal(a.sizes, b.sizes) and a.reward == b.reward
+
+
+def test_first_instance_is_not_timed_with_the_set_up(monkeypatch, instances_file):
+    """A process's one-off set-up (loading a model, compiling kernels) is paid by an untimed warm-up solve."""
+    import time
+
+    from sb3_r2 import cli
+    from sb3_r2.baselines.lego import solve as lego
+
+    calls = []
+
+    def slow_first(items, dim, opts):
+        if not calls:
+            time.sleep(0.5)
+        calls.append(len(items))
+        return lego(items, dim, opts)
+
+    monkeypatch.setattr(cli, "get_method", lambda name: slow_first)
+    sols = cli.solve_instances(load_instances(instances_file), "lego", cli.SolveOptions())
+    assert calls[0] == 2 and calls[1:] == [6] * 4  # the two-item warm-up, then the instances
+    assert max(s.seconds for s in sols) < 0.25
