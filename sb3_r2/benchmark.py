@@ -7,7 +7,8 @@ and 3D at 10, 20, 30 and 50 items) and writes, under ``DIR``:
 - ``models/{d}d_{n}.zip`` and ``.json``: the R2Zero model trained for each size without a shipped model
   (20, 30, 50 items), warm-started from the shipped 10-item model, for ``--train-budget`` CPU seconds
   (default 1200), and its record (moves, games, CPU and wall seconds); ``training.md`` tabulates them;
-- ``results.csv``: one row per (dim, items, method, instance) with reward, seconds and flags;
+- ``results.csv``: one row per (dim, items, method, instance) with reward, seconds and flags, for every
+  finished cell in ``DIR`` (also those of earlier invocations, so a run done in pieces ends with one table);
 - ``results.md``: mean (± std) reward, optimality % and mean seconds per instance;
 - ``boxplot_{d}d.png`` (like fig. 5) and ``packings_{d}d.png`` (Lego vs R2, like fig. 4) when matplotlib is
   installed.
@@ -40,7 +41,7 @@ from sb3_r2.baselines import METHODS, SolveOptions, score
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.instances import InstanceSet, load_instances, load_solutions, save_instances, save_solutions
 
-__all__ = ["add_arguments", "run", "run_benchmark"]
+__all__ = ["add_arguments", "collect_rows", "run", "run_benchmark"]
 
 DEFAULT_METHODS = ["random", "lego", "supervised", "ep", "rectpack", "mcts", "r2-net", "r2", "cpsat", "ep-cpsat", "r2-cpsat"]
 #: methods that read an R2Zero model: they use the cell's trained model (see ``train_budget``)
@@ -128,18 +129,38 @@ def run_benchmark(
                 _, _, sols = load_solutions(path)
                 if method == "r2":
                     r2_seconds = float(np.mean([s.seconds for s in sols]))
-                for s in sols:
-                    rows.append(
-                        {
-                            "dim": dim,
-                            "n_items": n,
-                            "method": method,
-                            "instance": s.id,
-                            "reward": score(s),
-                            "seconds": s.seconds,
-                            "optimal_proved": bool(s.extra.get("optimal", False)),
-                        }
-                    )
+                rows += _cell_rows(dim, n, method, sols)
+    return rows
+
+
+def _cell_rows(dim: int, n: int, method: str, sols) -> list[dict]:
+    return [
+        {
+            "dim": dim,
+            "n_items": n,
+            "method": method,
+            "instance": s.id,
+            "reward": score(s),
+            "seconds": s.seconds,
+            "optimal_proved": bool(s.extra.get("optimal", False)),
+        }
+        for s in sols
+    ]
+
+
+def collect_rows(out: str) -> list[dict]:
+    """The rows of every finished cell under ``out/solutions`` (also those of earlier invocations), ordered by
+    dim, size and :data:`DEFAULT_METHODS`, so that a run done in pieces ends with one complete table."""
+    folder = os.path.join(out, "solutions")
+    cells = []
+    for name in os.listdir(folder) if os.path.isdir(folder) else []:
+        d, n, method = name.removesuffix(".json").split("_", 2) if name.endswith(".json") else ("", "", "")
+        if d in ("2d", "3d") and n.isdigit() and method in METHODS:
+            order = DEFAULT_METHODS.index(method) if method in DEFAULT_METHODS else len(DEFAULT_METHODS)
+            cells.append((int(d[0]), int(n), order, method, os.path.join(folder, name)))
+    rows: list[dict] = []
+    for dim, n, _, method, path in sorted(cells):
+        rows += _cell_rows(dim, n, method, load_solutions(path)[2])
     return rows
 
 
@@ -317,7 +338,7 @@ def run(args: argparse.Namespace) -> int:
     opts = options_from_args(args)
     opts = replace(opts, time_limit=None)
     os.makedirs(args.out, exist_ok=True)
-    rows = run_benchmark(
+    run_benchmark(
         args.out,
         dims=args.dims,
         sizes=args.sizes,
@@ -332,11 +353,14 @@ def run(args: argparse.Namespace) -> int:
         train_simulations=args.train_simulations,
         jobs=args.jobs,
     )
+    rows = collect_rows(args.out)  # every finished cell in the folder, not only this invocation's
     print(write_tables(args.out, rows))
     training = write_training_table(args.out)
     if training:
         print(training)
     if not args.no_figures:
-        for path in write_figures(args.out, rows, args.sizes, args.methods):
+        sizes = sorted({r["n_items"] for r in rows})
+        methods = list(dict.fromkeys(r["method"] for r in rows))
+        for path in write_figures(args.out, rows, sizes, methods):
             print(f"wrote {path}")
     return 0

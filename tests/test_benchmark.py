@@ -33,6 +33,11 @@ def test_quick_benchmark_end_to_end_and_resume(tmp_path, capsys):
     before = os.stat(path).st_mtime_ns
     assert main(argv) == 0
     assert os.stat(path).st_mtime_ns == before
+    # a run done in pieces: the tables hold every finished cell of the folder, not only the last invocation's
+    assert main(["benchmark", "--quick", "--out", str(out), "--dims", "2", "--count", "2", "--methods", "random"]) == 0
+    rows = list(csv.DictReader(open(out / "results.csv")))
+    assert [r["method"] for r in rows[::2]] == ["random", "lego", "ep", "r2", "cpsat"]  # DEFAULT_METHODS order
+    assert "| 2D | 10 | cpsat |" in open(out / "results.md").read()
 
 
 def test_infeasible_solver_results_score_zero():
