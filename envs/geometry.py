@@ -195,6 +195,11 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
     cap = n_rows * xs.shape[0] * ys.shape[0]
     out_row = np.empty(cap, np.int64)
     out_pos = np.empty((cap, 3), np.int64)
+    # per (row, x): the placed items overlapping the footprint along x (``lx``) and those whose far x face is
+    # at x (``tx``). Every item the checks below can hit is in one of them: the drop height and the y
+    # tightness need the x overlap, and so does support (the footprint centre lies strictly inside it)
+    lx = np.empty(p, np.int64)
+    txl = np.empty(p, np.int64)
     m = 0
     for r in range(n_rows):
         it = o_item[r]
@@ -204,17 +209,27 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
         b = o_size[r, 1]
         c = o_size[r, 2]
         for x in xs:
+            q = 0
+            nt = 0
+            for k in range(p):
+                if x < phi[k, 0] and plo[k, 0] < x + a:
+                    lx[q] = k
+                    q += 1
+                elif phi[k, 0] == x:
+                    txl[nt] = k
+                    nt += 1
             for y in ys:
                 z = 0
-                for k in range(p):
-                    if x < phi[k, 0] and plo[k, 0] < x + a and y < phi[k, 1] and plo[k, 1] < y + b:
-                        if phi[k, 2] > z:
-                            z = phi[k, 2]
+                for u in range(q):
+                    k = lx[u]
+                    if y < phi[k, 1] and plo[k, 1] < y + b and phi[k, 2] > z:
+                        z = phi[k, 2]
                 if support and z > 0:
                     cx2 = 2 * x + a
                     cy2 = 2 * y + b
                     ok = False
-                    for k in range(p):
+                    for u in range(q):
+                        k = lx[u]
                         if (
                             phi[k, 2] == z
                             and 2 * plo[k, 0] <= cx2
@@ -229,16 +244,18 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
                 if strict:
                     tx = x == 0
                     if not tx:
-                        for k in range(p):
-                            if phi[k, 0] == x and y < phi[k, 1] and plo[k, 1] < y + b and z < phi[k, 2] and plo[k, 2] < z + c:
+                        for u in range(nt):
+                            k = txl[u]
+                            if y < phi[k, 1] and plo[k, 1] < y + b and z < phi[k, 2] and plo[k, 2] < z + c:
                                 tx = True
                                 break
                     if not tx:
                         continue
                     ty = y == 0
                     if not ty:
-                        for k in range(p):
-                            if phi[k, 1] == y and x < phi[k, 0] and plo[k, 0] < x + a and z < phi[k, 2] and plo[k, 2] < z + c:
+                        for u in range(q):
+                            k = lx[u]
+                            if phi[k, 1] == y and z < phi[k, 2] and plo[k, 2] < z + c:
                                 ty = True
                                 break
                     if not ty:

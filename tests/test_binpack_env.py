@@ -312,3 +312,65 @@ def test_random_playout_equals_stepping_random_moves(dim, n_items, depth, seed, 
         _, r, done, _, _ = env.step(int(legal[draws.integers(len(legal))]))
         stepped += r
     assert fast == stepped
+
+
+def _tight(axis, box_lo, box_hi, lo, hi):
+    """At 0 along ``axis``, or touching the far face of a placed box that overlaps along the two other axes."""
+    others = [o for o in range(3) if o != axis]
+    return box_lo[axis] == 0 or any(
+        hi[k, axis] == box_lo[axis] and all(box_lo[o] < hi[k, o] and lo[k, o] < box_hi[o] for o in others)
+        for k in range(len(lo))
+    )
+
+
+def reference_candidates(pos, size, placed, o_size, o_item, cls, support, strict, flat):
+    """The candidate rule of ``envs/geometry.py``'s docstring, written out directly (slow, no shared code)."""
+    done = np.flatnonzero(placed)
+    lo, hi = pos[done], pos[done] + size[done]
+    xs = sorted({0, *hi[:, 0].tolist()})
+    ys = [0] if flat else sorted({0, *hi[:, 1].tolist()})
+    reps = {min(i for i in range(len(cls)) if not placed[i] and cls[i] == c) for c in set(cls[~placed].tolist())}
+    out = []
+    for r, (a, b, c) in enumerate(o_size.tolist()):
+        if o_item[r] not in reps:
+            continue
+        for x in xs:
+            for y in ys:
+                over = [k for k in range(len(done)) if x < hi[k, 0] and lo[k, 0] < x + a and y < hi[k, 1] and lo[k, 1] < y + b]
+                z = max([hi[k, 2] for k in over], default=0)
+                if support and z > 0 and not any(
+                    hi[k, 2] == z and 2 * lo[k, 0] <= 2 * x + a <= 2 * hi[k, 0] and 2 * lo[k, 1] <= 2 * y + b <= 2 * hi[k, 1]
+                    for k in range(len(done))
+                ):
+                    continue
+                box = ((x, y, z), (x + a, y + b, z + c))
+                if strict and not (_tight(0, *box, lo, hi) and _tight(1, *box, lo, hi)):
+                    continue
+                out.append((r, x, y, z))
+    return out
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    dim=st.sampled_from([2, 3]),
+    n_items=st.integers(1, 16),
+    side=st.integers(3, 8),
+    depth=st.floats(0.0, 1.0),
+    seed=st.integers(0, 2**16),
+    support=st.booleans(),
+    strict=st.booleans(),
+)
+def test_candidate_kernel_follows_the_documented_rule(dim, n_items, side, depth, seed, support, strict):
+    from sb3_r2.envs.geometry import _candidates_kernel
+
+    n_items = min(n_items, side**dim)
+    env = BinPackEnv(dim=dim, n_items=n_items, support=support)
+    rng = np.random.default_rng(seed)
+    env.reset(options={"items": generate(dim, n_items, side, rng)})
+    for _ in range(int(depth * (n_items - 1))):
+        env.step(int(rng.integers(len(env.get_state().cand_row))))
+    s = env.get_state()
+    i = s.inst
+    args = (s.pos, s.size, s.placed, i.o_size, i.o_item, i.cls, support, strict, dim == 2)
+    rows, cpos = _candidates_kernel(*args)
+    assert [(int(r), *map(int, p)) for r, p in zip(rows, cpos)] == reference_candidates(*args)
