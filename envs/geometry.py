@@ -200,6 +200,9 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
     # tightness need the x overlap, and so does support (the footprint centre lies strictly inside it)
     lx = np.empty(p, np.int64)
     txl = np.empty(p, np.int64)
+    # yface[y]: some item of ``lx`` ends at y, which y tightness needs (off y = 0): other y are skipped unchecked
+    yface = np.zeros(ys[-1] + 1, np.bool_)
+    skip_y = strict and ys.shape[0] > 1
     m = 0
     for r in range(n_rows):
         it = o_item[r]
@@ -218,7 +221,12 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
                 elif phi[k, 0] == x:
                     txl[nt] = k
                     nt += 1
+            if skip_y:
+                for u in range(q):
+                    yface[phi[lx[u], 1]] = True
             for y in ys:
+                if skip_y and y != 0 and not yface[y]:
+                    continue
                 z = 0
                 for u in range(q):
                     k = lx[u]
@@ -265,6 +273,9 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
                 out_pos[m, 1] = y
                 out_pos[m, 2] = z
                 m += 1
+            if skip_y:
+                for u in range(q):
+                    yface[phi[lx[u], 1]] = False
     return out_row[:m], out_pos[:m]
 
 
