@@ -8,6 +8,9 @@ For every (dim, n_items) it plays random legal episodes and reports steps/s, can
 on the same observations with R2Zero's default ``SetPolicy`` (one torch thread, as in search). ``env/net`` is env-step
 time divided by the network's time per state, at batch 1 and per state in batches of 32 (what batched
 search sees). Target: at most 1, so that the environment is not the bottleneck of search.
+
+``playout ms`` is one whole random game from the empty bin with ``BinPackEnv.random_playout`` (plain
+MCTS's roll-out), ``stepped ms`` the same game played through ``env.step``.
 """
 
 from __future__ import annotations
@@ -37,10 +40,11 @@ def bench(dim: int, n_items: int, episodes: int, seed: int) -> dict[str, float]:
     env = BinPackEnv(dim=dim, n_items=n_items)
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)  # compile the kernel outside the timing
-    observations, counts, raw = [], [], []
+    observations, counts, raw, starts = [], [], [], []
     steps, t_env = 0, 0.0
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
+        starts.append(env.get_state())
         done = False
         while not done:
             legal = np.flatnonzero(obs["action_mask"])
@@ -63,7 +67,19 @@ def bench(dim: int, n_items: int, episodes: int, seed: int) -> dict[str, float]:
     t0 = time.perf_counter()
     for b in batches:
         run(b)
-    t_net32 = (time.perf_counter() - t0) / (32 * len(batches))
+    t_net32 = (time.perf_counter() - t0) / (32 * len(batches)) if batches else float("nan")  # fewer than 32 states
+    t0 = time.perf_counter()
+    for state in starts:
+        env.random_playout(state, rng)
+    t_playout = (time.perf_counter() - t0) / len(starts)
+    t0 = time.perf_counter()
+    for state in starts:
+        env.set_state(state)
+        done = False
+        while not done:
+            legal = np.flatnonzero(env.action_masks())
+            _, _, done, _, _ = env.step(int(legal[rng.integers(len(legal))]))
+    t_stepped = (time.perf_counter() - t0) / len(starts)
     step = t_env / steps
     return {
         "steps/s": 1.0 / step,
@@ -77,6 +93,8 @@ def bench(dim: int, n_items: int, episodes: int, seed: int) -> dict[str, float]:
         "net ms/state (B=32)": 1e3 * t_net32,
         "env/net B=1": step / t_net1,
         "env/net B=32": step / t_net32,
+        "playout ms": 1e3 * t_playout,
+        "stepped ms": 1e3 * t_stepped,
         "net": name,
     }
 
@@ -91,7 +109,7 @@ def main() -> None:
     args = p.parse_args()
     th.set_num_threads(args.threads)
     cols = ["steps/s", "step ms", "cand mean", "cand max", "raw max", "pruned %", "K", "net ms (B=1)",
-            "net ms/state (B=32)", "env/net B=1", "env/net B=32"]  # fmt: skip
+            "net ms/state (B=32)", "env/net B=1", "env/net B=32", "playout ms", "stepped ms"]  # fmt: skip
     print(f"torch threads: {th.get_num_threads()}")
     print("| env | " + " | ".join(cols) + " | net |")
     print("|---" * (len(cols) + 2) + "|")
