@@ -10,6 +10,7 @@ and 3D at 10, 20, 30 and 50 items) and writes, under ``DIR``:
 - ``results.csv``: one row per (dim, items, method, instance) with reward, seconds and flags, for every
   finished cell in ``DIR`` (also those of earlier invocations, so a run done in pieces ends with one table);
 - ``results.md``: mean (± std) reward, optimality % and mean seconds per instance;
+- ``head_to_head.md``: R2's wins / ties / losses against every other method, instance by instance;
 - ``boxplot_{d}d.png`` (like fig. 5) and ``packings_{d}d.png`` (Lego vs R2, like fig. 4) when matplotlib is
   installed.
 
@@ -41,7 +42,7 @@ from sb3_r2.baselines import METHODS, SolveOptions, score
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.instances import InstanceSet, load_instances, load_solutions, save_instances, save_solutions
 
-__all__ = ["add_arguments", "collect_rows", "run", "run_benchmark"]
+__all__ = ["add_arguments", "collect_rows", "run", "run_benchmark", "write_head_to_head"]
 
 DEFAULT_METHODS = ["random", "lego", "supervised", "ep", "rectpack", "mcts", "r2-net", "r2", "cpsat", "ep-cpsat", "r2-cpsat"]
 #: methods that read an R2Zero model: they use the cell's trained model (see ``train_budget``)
@@ -232,6 +233,29 @@ def write_tables(out: str, rows: list[dict]) -> str:
     return _write_markdown(os.path.join(out, "results.md"), header, body)
 
 
+def write_head_to_head(out: str, rows: list[dict], ref: str = "r2") -> str:
+    """``out/head_to_head.md``: per cell, ``ref``'s wins / ties / losses against every other method, instance
+    by instance (rewards equal within 1e-9 tie); empty string when no cell has ``ref``."""
+    reward: dict[tuple, dict[str, float]] = {}
+    for r in rows:
+        reward.setdefault((r["dim"], r["n_items"], r["method"]), {})[r["instance"]] = r["reward"]
+    others = list(dict.fromkeys(r["method"] for r in rows if r["method"] != ref))
+    cells = sorted({(d, n) for d, n, m in reward if m == ref})
+    if not cells:
+        return ""
+    body = []
+    for d, n in cells:
+        mine, line = reward[(d, n, ref)], [f"{d}D-{n}"]
+        for m in others:
+            theirs = reward.get((d, n, m), {})
+            common = [i for i in mine if i in theirs]
+            diff = np.array([mine[i] - theirs[i] for i in common])
+            wins, losses = int(np.sum(diff > 1e-9)), int(np.sum(diff < -1e-9))
+            line.append(f"{wins}/{len(common) - wins - losses}/{losses}" if common else "")
+        body.append(line)
+    return _write_markdown(os.path.join(out, "head_to_head.md"), ["cell", *others], body)
+
+
 def write_figures(out: str, rows: list[dict], sizes: list[int], methods: list[str]) -> list[str]:
     """Box plots per dim (fig. 5) and Lego-vs-R2 packing pictures (fig. 4); needs matplotlib."""
     try:
@@ -355,6 +379,9 @@ def run(args: argparse.Namespace) -> int:
     )
     rows = collect_rows(args.out)  # every finished cell in the folder, not only this invocation's
     print(write_tables(args.out, rows))
+    head_to_head = write_head_to_head(args.out, rows)
+    if head_to_head:
+        print(f"r2 against each method, wins / ties / losses per instance:\n{head_to_head}")
     training = write_training_table(args.out)
     if training:
         print(training)

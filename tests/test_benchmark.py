@@ -47,3 +47,17 @@ def test_infeasible_solver_results_score_zero():
     assert score(s) == 0.0
     s.extra = {}
     assert score(s) == 0.9
+
+
+def test_head_to_head_counts_wins_ties_losses_per_instance(tmp_path):
+    from sb3_r2.benchmark import write_head_to_head
+
+    def row(method, instance, reward):
+        return {"dim": 3, "n_items": 20, "method": method, "instance": instance, "reward": reward}
+
+    rows = [row("r2", "a", 0.9), row("r2", "b", 0.8), row("r2", "c", 1.0)]
+    rows += [row("ep", "a", 0.8), row("ep", "b", 0.8 + 1e-12), row("ep", "c", 1.0 + 1e-3)]
+    rows += [row("lego", "a", 0.5)]  # only one instance in common
+    table = write_head_to_head(str(tmp_path), rows)
+    assert "| 3D-20 | 1/1/1 | 1/0/0 |" in table and table == (tmp_path / "head_to_head.md").read_text()
+    assert write_head_to_head(str(tmp_path), [row("ep", "a", 0.8)]) == ""
