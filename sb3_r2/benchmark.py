@@ -23,8 +23,8 @@ the mean time per instance R2 used on the same cell, so they compare at equal wa
 The full default run is long on a small machine: about 15 hours of solving on one core of this
 repository's 2-core machine (3D-50 alone is 8.5 h, 6 of them plain MCTS with its random roll-outs), plus
 6 x 20 minutes of training; see docs/results.md for the estimate. ``--jobs J`` solves a cell's instances
-in ``J`` processes (keep ``J`` times ``--workers`` within the cores); ``--methods``, ``--sizes`` and
-``--count`` cut it down.
+in ``J`` processes (CP-SAT's cells in at most ``cores // workers``, so ``--jobs 2`` on 2 cores runs CP-SAT
+one instance at a time with both cores); ``--methods``, ``--sizes`` and ``--count`` cut it down.
 """
 
 from __future__ import annotations
@@ -50,6 +50,8 @@ USES_R2_MODEL = {"r2", "r2-net", "r2-cpsat"}
 #: items per instance of the shipped R2Zero models (``sb3_r2/models/binpack{d}d_10.zip``)
 SHIPPED_SIZE = 10
 TIME_LIMITED = {"cpsat", "ep-cpsat", "r2-cpsat", "rectpack"}
+#: methods whose CP-SAT runs ``--workers`` threads: their cells get at most ``cores // workers`` jobs
+USES_CPSAT_WORKERS = {"cpsat", "ep-cpsat", "r2-cpsat"}
 TWO_D_ONLY = {"rectpack"}
 FULL = dict(dims=[2, 3], sizes=[10, 20, 30, 50], count=100, simulations=300, time_limit="match-r2", train_budget=1200.0)
 QUICK = dict(dims=[2, 3], sizes=[10], count=5, simulations=32, time_limit="2", train_budget=0.0)
@@ -97,7 +99,8 @@ def run_benchmark(
         Ignored when ``opts.model`` names a model. Models and their records go to ``out/models/``.
     :param train_clock: ``"cpu"`` or ``"wall"``.
     :param train_simulations: simulations per self-play move while training.
-    :param jobs: processes solving a cell's instances side by side (:func:`sb3_r2.cli.solve_instances`).
+    :param jobs: processes solving a cell's instances side by side (:func:`sb3_r2.cli.solve_instances`);
+        CP-SAT's cells use fewer when ``jobs`` times its workers would exceed the cores (:func:`cell_jobs`).
     """
     from sb3_r2.cli import solve_instances
 
@@ -123,7 +126,7 @@ def run_benchmark(
                             limit = float(time_limit)
                         cell_opts = replace(cell_opts, time_limit=max(float(limit), 0.1))
                     t0 = time.perf_counter()
-                    sols = solve_instances(inst, method, cell_opts, progress=progress, jobs=jobs)
+                    sols = solve_instances(inst, method, cell_opts, progress=progress, jobs=cell_jobs(method, jobs, opts))
                     save_solutions(path, dim, method, sols)
                     if progress:
                         print(f"{dim}D-{n} {method}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
@@ -163,6 +166,16 @@ def collect_rows(out: str) -> list[dict]:
     for dim, n, _, method, path in sorted(cells):
         rows += _cell_rows(dim, n, method, load_solutions(path)[2])
     return rows
+
+
+def cell_jobs(method: str, jobs: int, opts: SolveOptions) -> int:
+    """Processes for ``method``'s cells: ``jobs``, except that CP-SAT's cells keep ``jobs x workers`` within the
+    machine's cores (with the default workers, all cores, one instance at a time), so that its time limits
+    are not shared with other processes."""
+    if method not in USES_CPSAT_WORKERS:
+        return jobs
+    cores = os.cpu_count() or 1
+    return max(1, min(jobs, cores // (opts.workers or cores)))
 
 
 def cell_model(out: str, dim: int, n: int, budget: float, clock: str, simulations: int, seed: int, side: int) -> str:

@@ -48,7 +48,11 @@ def add_solve_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--beam", type=positive_int, default=1, help="beam width of the ep heuristic (default: 1)")
     p.add_argument("--no-support", dest="support", action="store_false", help="drop the centre-of-gravity constraint")
     p.add_argument(
-        "--jobs", type=positive_int, default=1, help="processes solving instances side by side (default: 1; see --workers)"
+        "--jobs",
+        type=positive_int,
+        default=1,
+        help="processes solving instances side by side (default: 1; keep it times --workers within the cores, "
+        "as benchmark does for CP-SAT)",
     )
 
 

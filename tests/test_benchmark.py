@@ -61,3 +61,15 @@ def test_head_to_head_counts_wins_ties_losses_per_instance(tmp_path):
     table = write_head_to_head(str(tmp_path), rows)
     assert "| 3D-20 | 1/1/1 | 1/0/0 |" in table and table == (tmp_path / "head_to_head.md").read_text()
     assert write_head_to_head(str(tmp_path), [row("ep", "a", 0.8)]) == ""
+
+
+@pytest.mark.parametrize(
+    "method, jobs, workers, expected",
+    [("lego", 2, None, 2), ("cpsat", 2, None, 1), ("r2-cpsat", 2, 1, 2), ("ep-cpsat", 8, 3, 2), ("cpsat", 1, 1, 1)],
+)
+def test_cpsat_cells_keep_jobs_times_workers_within_the_cores(monkeypatch, method, jobs, workers, expected):
+    from sb3_r2.baselines import SolveOptions
+    from sb3_r2.benchmark import cell_jobs
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 6 if jobs == 8 else 2)
+    assert cell_jobs(method, jobs, SolveOptions(workers=workers)) == expected
