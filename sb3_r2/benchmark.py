@@ -14,7 +14,9 @@ and 3D at 10, 20, 30 and 50 items) and writes, under ``DIR``:
 - ``boxplot_{d}d.png`` (like fig. 5) and ``packings_{d}d.png`` (Lego vs R2, like fig. 4) when matplotlib is
   installed.
 
-A finished cell (one solutions file) is never recomputed and a model's training resumes from its last
+``settings.json`` records the options that define the cells (:data:`CELL_SETTINGS`); a folder resumed with
+other values is refused, as is a ``--count`` other than its instance files'. A finished cell (one solutions
+file) is never recomputed and a model's training resumes from its last
 iteration, so an interrupted run resumes where it stopped. ``--quick`` runs a small version in minutes.
 A method that found no feasible packing in time (CP-SAT with ``extra["feasible"] = False``) scores 0, as in
 the paper. ``--time-limit match-r2`` gives the time-limited methods (CP-SAT, rectpack, ep-cpsat, r2-cpsat)
@@ -31,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import os
 import sys
 import time
@@ -40,7 +43,14 @@ import numpy as np
 
 from sb3_r2.baselines import METHODS, SolveOptions, score
 from sb3_r2.envs.generator import generate
-from sb3_r2.envs.instances import InstanceSet, load_instances, load_solutions, save_instances, save_solutions
+from sb3_r2.envs.instances import (
+    InstanceSet,
+    load_instances,
+    load_solutions,
+    save_instances,
+    save_solutions,
+    write_json_atomic,
+)
 
 __all__ = ["add_arguments", "collect_rows", "run", "run_benchmark", "write_head_to_head"]
 
@@ -61,13 +71,39 @@ def _cell_seed(seed: int, dim: int, n: int) -> int:
     return seed * 1_000_003 + dim * 1_000 + n
 
 
+#: the options that define a folder's cells: resuming a folder with other values would mix two experiments
+CELL_SETTINGS = ("seed", "side", "simulations", "support", "starts", "beam", "time_limit", "model")
+
+
+def check_settings(out: str, settings: dict) -> None:
+    """Record ``settings`` in ``out/settings.json``, or check them against those recorded by an earlier run.
+
+    :raises ValueError: ``out`` holds cells run with other settings.
+    """
+    path = os.path.join(out, "settings.json")
+    if os.path.exists(path):
+        with open(path) as f:
+            before = json.load(f)
+        diff = [k for k in settings if k in before and before[k] != settings[k]]
+        if diff:
+            was = ", ".join(f"{k}={before[k]!r}" for k in diff)
+            now = ", ".join(f"{k}={settings[k]!r}" for k in diff)
+            raise ValueError(f"{out} holds cells run with {was}, not {now}: resume it with those or use another --out")
+        settings = {**before, **settings}
+    write_json_atomic(path, settings)
+
+
 def test_set(out: str, dim: int, n: int, count: int, seed: int, side: int = 10) -> InstanceSet:
     """The cell's instances, generated once and then read back (so reruns use the same set)."""
     path = os.path.join(out, "instances", f"{dim}d_{n}.json")
     if os.path.exists(path):
         inst = load_instances(path)
-        if len(inst) == count:
-            return inst
+        if len(inst) != count:
+            raise ValueError(
+                f"{path} holds {len(inst)} instances, not --count {count}: its finished cells would be mixed with "
+                f"new ones; use --count {len(inst)} or another --out"
+            )
+        return inst
     rng = np.random.default_rng(_cell_seed(seed, dim, n))
     inst = InstanceSet(dim, [generate(dim, n, side, rng) for _ in range(count)], [f"{dim}d-{n}-{k}" for k in range(count)])
     save_instances(path, inst)
@@ -375,6 +411,7 @@ def run(args: argparse.Namespace) -> int:
     opts = options_from_args(args)
     opts = replace(opts, time_limit=None)
     os.makedirs(args.out, exist_ok=True)
+    check_settings(args.out, {k: getattr(args, k) for k in CELL_SETTINGS})
     run_benchmark(
         args.out,
         dims=args.dims,

@@ -73,3 +73,16 @@ def test_cpsat_cells_keep_jobs_times_workers_within_the_cores(monkeypatch, metho
 
     monkeypatch.setattr(os, "cpu_count", lambda: 6 if jobs == 8 else 2)
     assert cell_jobs(method, jobs, SolveOptions(workers=workers)) == expected
+
+
+def test_a_folder_is_not_resumed_with_other_settings(tmp_path, capsys):
+    out = tmp_path / "bench"
+    argv = ["benchmark", "--quick", "--out", str(out), "--dims", "2", "--count", "2", "--methods", "lego", "--no-figures"]
+    assert main(argv) == 0
+    assert main([*argv, "--jobs", "2"]) == 0  # how the cells are computed may change, not what they are
+    capsys.readouterr()
+    assert main([*argv, "--seed", "1"]) == 2
+    assert "seed=0, not seed=1" in capsys.readouterr().err
+    assert main([*argv[:-4], "3", "--methods", "lego"]) == 2
+    assert "holds 2 instances, not --count 3" in capsys.readouterr().err
+    assert len(load_solutions(out / "solutions" / "2d_10_lego.json")[2]) == 2
