@@ -157,7 +157,7 @@ def test_benchmark_trains_a_model_per_size(tiny_model, tmp_path, monkeypatch, ca
     monkeypatch.setattr(solve, "solve_r2", spy)
     (out / "solutions" / "3d_4_r2-cpsat.json").unlink()
     assert main(argv) == 0
-    assert seen == [cell_model, cell_model]
+    assert seen == [cell_model] * 3  # the untimed warm-up solve, then the two instances
     # the r2 methods read the cell's model: remove it and they fail, lego does not care
     (out / "models" / "3d_4.zip").unlink()
     (out / "solutions" / "3d_4_r2.json").unlink()
