@@ -128,7 +128,8 @@ def run_benchmark(
     jobs: int = 1,
     progress: bool = True,
 ) -> list[dict]:
-    """Run (or resume) every cell and return the per-instance rows.
+    """Run (or resume) every cell and return the per-instance rows of every finished cell in ``out``
+    (:func:`collect_rows`: also those of earlier invocations).
 
     :param train_budget: seconds of ``train_clock`` to train an R2Zero model for each size other than the
         shipped models' (warm-started from them, :func:`sb3_r2.r2zero.sizes.train_for_size`), used by
@@ -141,7 +142,6 @@ def run_benchmark(
     """
     from sb3_r2.cli import solve_instances
 
-    rows: list[dict] = []
     for dim in dims:
         for n in sizes:
             inst = test_set(out, dim, n, count, seed, side)
@@ -154,6 +154,7 @@ def run_benchmark(
                 if dim == 3 and method in TWO_D_ONLY:
                     continue
                 path = os.path.join(out, "solutions", f"{dim}d_{n}_{method}.json")
+                sols = None
                 if not os.path.exists(path):
                     cell_opts = model_opts if method in USES_R2_MODEL else opts
                     if method in TIME_LIMITED and time_limit is not None:
@@ -167,26 +168,10 @@ def run_benchmark(
                     save_solutions(path, dim, method, sols)
                     if progress:
                         print(f"{dim}D-{n} {method}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-                _, _, sols = load_solutions(path)
                 if method == "r2":
+                    sols = sols if sols is not None else load_solutions(path)[2]
                     r2_seconds = float(np.mean([s.seconds for s in sols]))
-                rows += _cell_rows(dim, n, method, sols)
-    return rows
-
-
-def _cell_rows(dim: int, n: int, method: str, sols) -> list[dict]:
-    return [
-        {
-            "dim": dim,
-            "n_items": n,
-            "method": method,
-            "instance": s.id,
-            "reward": score(s),
-            "seconds": s.seconds,
-            "optimal_proved": bool(s.extra.get("optimal", False)),
-        }
-        for s in sols
-    ]
+    return collect_rows(out)
 
 
 def collect_rows(out: str) -> list[dict]:
@@ -199,10 +184,19 @@ def collect_rows(out: str) -> list[dict]:
         if d in ("2d", "3d") and n.isdigit() and method in METHODS:
             order = DEFAULT_METHODS.index(method) if method in DEFAULT_METHODS else len(DEFAULT_METHODS)
             cells.append((int(d[0]), int(n), order, method, os.path.join(folder, name)))
-    rows: list[dict] = []
-    for dim, n, _, method, path in sorted(cells):
-        rows += _cell_rows(dim, n, method, load_solutions(path)[2])
-    return rows
+    return [
+        {
+            "dim": dim,
+            "n_items": n,
+            "method": method,
+            "instance": s.id,
+            "reward": score(s),
+            "seconds": s.seconds,
+            "optimal_proved": bool(s.extra.get("optimal", False)),
+        }
+        for dim, n, _, method, path in sorted(cells)
+        for s in load_solutions(path)[2]
+    ]
 
 
 def cell_jobs(method: str, jobs: int, opts: SolveOptions) -> int:
@@ -413,7 +407,7 @@ def run(args: argparse.Namespace) -> int:
     opts = replace(opts, time_limit=None)
     os.makedirs(args.out, exist_ok=True)
     check_settings(args.out, {k: getattr(args, k) for k in CELL_SETTINGS})
-    run_benchmark(
+    rows = run_benchmark(
         args.out,
         dims=args.dims,
         sizes=args.sizes,
@@ -428,7 +422,6 @@ def run(args: argparse.Namespace) -> int:
         train_simulations=args.train_simulations,
         jobs=args.jobs,
     )
-    rows = collect_rows(args.out)  # every finished cell in the folder, not only this invocation's
     print(write_tables(args.out, rows))
     head_to_head = write_head_to_head(args.out, rows)
     if head_to_head:
