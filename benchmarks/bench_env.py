@@ -10,7 +10,8 @@ time divided by the network's time per state, at batch 1 and per state in batche
 search sees). Target: at most 1, so that the environment is not the bottleneck of search.
 
 ``playout ms`` is one whole random game from the empty bin with ``BinPackEnv.random_playout`` (plain
-MCTS's roll-out), ``stepped ms`` the same game played through ``env.step``.
+MCTS's roll-out), ``stepped ms`` the same game played through ``env.step`` (``stepped_playout``, the
+roll-out of simulators without ``random_playout``).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import time
 import numpy as np
 import torch as th
 
+from sb3_r2.common.mcts import stepped_playout
 from sb3_r2.envs import BinPackEnv
 
 
@@ -74,11 +76,7 @@ def bench(dim: int, n_items: int, episodes: int, seed: int) -> dict[str, float]:
     t_playout = (time.perf_counter() - t0) / len(starts)
     t0 = time.perf_counter()
     for state in starts:
-        env.set_state(state)
-        done = False
-        while not done:
-            legal = np.flatnonzero(env.action_masks())
-            _, _, done, _, _ = env.step(int(legal[rng.integers(len(legal))]))
+        stepped_playout(env, state, rng)
     t_stepped = (time.perf_counter() - t0) / len(starts)
     step = t_env / steps
     return {

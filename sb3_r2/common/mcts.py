@@ -41,6 +41,7 @@ __all__ = [
     "as_simulator",
     "random_rollout_evaluator",
     "ranked_values",
+    "stepped_playout",
     "visit_policy",
 ]
 
@@ -146,13 +147,32 @@ def as_simulator(env: Any) -> Any:
     return DeepCopySimulator(env)
 
 
+def stepped_playout(simulator: Any, state: Any, rng: np.random.Generator, ret: float = 0.0) -> float:
+    """Uniformly random legal moves from ``state`` to the end, through ``simulator.step``.
+
+    :param simulator: the search simulator (see :func:`as_simulator`); left at the final state.
+    :param state: where the roll-out starts.
+    :param rng: one ``rng.integers(n_legal)`` draw per move.
+    :param ret: the return so far; the rewards of the roll-out are added to it in order.
+    :return: ``ret`` plus the roll-out's rewards.
+    """
+    simulator.set_state(state)
+    done = False
+    while not done:
+        legal = np.flatnonzero(simulator.action_masks())
+        _, r, term, trunc, _ = simulator.step(int(legal[rng.integers(len(legal))]))
+        ret += float(r)
+        done = term or trunc
+    return ret
+
+
 def random_rollout_evaluator(simulator: Any, terminal_value: TerminalValue, rng: np.random.Generator) -> LeafEvaluator:
     """Plain MCTS leaf evaluation (appendix B): uniform priors, one uniformly random roll-out per leaf.
 
     :param simulator: the search simulator (see :func:`as_simulator`). One with a
         ``random_playout(state, rng) -> float`` method (the reward still to come after uniformly random
         moves, drawn as ``rng.integers(n_legal)``, like ``BinPackEnv``'s) plays the roll-outs itself;
-        otherwise they are stepped here.
+        otherwise they are stepped (:func:`stepped_playout`).
     :param terminal_value: maps the roll-out's final MDP return to a value.
     :param rng: roll-out randomness.
     """
@@ -163,15 +183,8 @@ def random_rollout_evaluator(simulator: Any, terminal_value: TerminalValue, rng:
         for i, state in enumerate(states):
             if playout is not None:
                 final[i] = float(returns[i]) + playout(state, rng)
-                continue
-            simulator.set_state(state)
-            ret, done = float(returns[i]), False
-            while not done:
-                legal = np.flatnonzero(simulator.action_masks())
-                _, r, term, trunc, _ = simulator.step(int(legal[rng.integers(len(legal))]))
-                ret += float(r)
-                done = term or trunc
-            final[i] = ret
+            else:
+                final[i] = stepped_playout(simulator, state, rng, float(returns[i]))
         priors = masks / np.maximum(masks.sum(axis=1, keepdims=True), 1)
         return priors, terminal_value(final)
 
