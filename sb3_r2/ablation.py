@@ -201,13 +201,17 @@ def _checkpositive_int(value: Any, name: str, low: int = 1) -> int:
     return int(value)
 
 
+def _non_empty_distinct(parsed: list, given: Sequence, name: str, what: str) -> list:
+    """``parsed`` (the values of ``given``), refused when empty or with a repeat."""
+    if not parsed:
+        raise ValueError(f"{name} must name at least one {what}")
+    if len(set(parsed)) != len(parsed):
+        raise ValueError(f"{name} must be distinct, got {list(given)!r}")
+    return parsed
+
+
 def _check_percentiles(percentiles: Sequence[float | str | None]) -> list[float | None]:
-    pcts = [parse_percentile(p) for p in percentiles]
-    if not pcts:
-        raise ValueError("percentiles must name at least one setting")
-    if len(set(pcts)) != len(pcts):
-        raise ValueError(f"percentiles must be distinct, got {list(percentiles)!r}")
-    return pcts
+    return _non_empty_distinct([parse_percentile(p) for p in percentiles], percentiles, "percentiles", "setting")
 
 
 def _settings(
@@ -374,12 +378,7 @@ def seed_folder(out_dir: str | os.PathLike, seed: int) -> Path:
 def _check_seeds(seeds: Sequence[int]) -> list[int]:
     if isinstance(seeds, (str, bytes, int, np.integer)) or not isinstance(seeds, Sequence):
         raise ValueError(f"seeds must be a sequence of integers >= 0, got {seeds!r}")
-    out = [_checkpositive_int(s, "each seed", 0) for s in seeds]
-    if not out:
-        raise ValueError("seeds must name at least one seed")
-    if len(set(out)) != len(out):
-        raise ValueError(f"seeds must be distinct, got {list(seeds)!r}")
-    return out
+    return _non_empty_distinct([_checkpositive_int(s, "each seed", 0) for s in seeds], seeds, "seeds", "seed")
 
 
 def run_ablation_seeds(
