@@ -172,13 +172,15 @@ class GameRewardRecorder(BaseCallback):
             )
 
 
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+def _write_csv(path: Path, rows: list[dict[str, Any]], columns: list[str] | None = None) -> None:
+    """``rows`` as CSV with ``columns`` (default: the curves' :data:`_COLUMNS`); Rank-Free's percentile as ``none``."""
+    columns = _COLUMNS if columns is None else columns
     tmp = path.with_suffix(".csv.tmp")
     with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=_COLUMNS)
+        w = csv.DictWriter(f, fieldnames=columns)
         w.writeheader()
         for row in rows:
-            w.writerow({k: "none" if k == "percentile" and row.get(k) is None else row.get(k, "") for k in _COLUMNS})
+            w.writerow({k: "none" if k == "percentile" and row.get(k) is None else row.get(k, "") for k in columns})
     os.replace(tmp, path)  # a setting's CSV exists only once the setting has finished
 
 
@@ -440,7 +442,7 @@ def run_ablation_seeds(
             print(f"seed {s} -> {seed_folder(root, s)}", flush=True)
         runs[s] = run_ablation(seed_folder(root, s), percentiles=percentiles, figures=figures, verbose=verbose, **per_seed[s])
     summary = summarize_seeds(runs, block=block)
-    _write_summary_csv(root / "summary.csv", summary)
+    _write_csv(root / "summary.csv", summary, _SUMMARY_COLUMNS)
     (root / "summary.md").write_text(summary_markdown(runs, summary, shared))
     if figures:
         plot_learning_curves_seeds(runs, root / "learning_curves.png")
@@ -549,16 +551,6 @@ def summarize_seeds(runs: dict[int, dict[str, list[dict[str, Any]]]], block: int
 _SUMMARY_COLUMNS = ["setting", "percentile", "block", "first_iteration", "last_iteration", "seeds", "n_seeds"]
 _SUMMARY_COLUMNS += [f"{k}_{stat}" for k in _SUMMARY_METRICS for stat in ("mean", "std")]
 _SUMMARY_COLUMNS += ["mean_reward_per_seed", "optimality_per_seed"]
-
-
-def _write_summary_csv(path: Path, summary: list[dict[str, Any]]) -> None:
-    tmp = path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=_SUMMARY_COLUMNS)
-        w.writeheader()
-        for row in summary:
-            w.writerow({k: "none" if k == "percentile" and row[k] is None else row[k] for k in _SUMMARY_COLUMNS})
-    os.replace(tmp, path)
 
 
 def read_summary(path: str | os.PathLike) -> list[dict[str, Any]]:
