@@ -23,11 +23,14 @@ __all__ = [
     "InstanceFileError",
     "InstanceSet",
     "Solution",
+    "append_solution",
+    "load_appended_solutions",
     "load_instances",
     "load_solutions",
     "parse_items",
     "save_instances",
     "save_solutions",
+    "solution_record",
 ]
 
 INSTANCES_FORMAT = "sb3-r2/instances@1"
@@ -161,16 +164,84 @@ def write_json_atomic(path: str | os.PathLike, data: dict[str, Any], *, indent: 
     os.replace(tmp, path)  # never leave a half-written file behind
 
 
+def solution_record(s: Solution) -> dict[str, Any]:
+    """One entry of a solutions file's ``"solutions"`` list."""
+    placements = [
+        {"item": i, "position": np.asarray(s.positions[i]).tolist(), "size": np.asarray(s.sizes[i]).tolist()}
+        for i in range(len(s.positions))
+    ]
+    return {"id": s.id, "placements": placements, "reward": float(s.reward), "seconds": float(s.seconds), **s.extra}
+
+
 def save_solutions(path: str | os.PathLike, dim: int, solver: str, solutions: list[Solution]) -> None:
     """Write a solutions file."""
-    out = []
-    for s in solutions:
-        placements = [
-            {"item": i, "position": np.asarray(s.positions[i]).tolist(), "size": np.asarray(s.sizes[i]).tolist()}
-            for i in range(len(s.positions))
-        ]
-        out.append({"id": s.id, "placements": placements, "reward": float(s.reward), "seconds": float(s.seconds), **s.extra})
+    out = [solution_record(s) for s in solutions]
     write_json_atomic(path, {"format": SOLUTIONS_FORMAT, "dim": dim, "solver": solver, "solutions": out})
+
+
+def append_solution(path: str | os.PathLike, s: Solution) -> None:
+    """Append ``s`` as one JSON line to ``path`` and flush it to disk, so that a run killed at any moment keeps
+    every instance finished before (:func:`load_appended_solutions` reads them back)."""
+    with open(path, "a", encoding="utf-8") as f:
+        f.write(json.dumps(solution_record(s)) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def load_appended_solutions(path: str | os.PathLike, dim: int) -> list[Solution]:
+    """The solutions :func:`append_solution` wrote to ``path`` (none when it does not exist). A last line cut off
+    by a kill mid-write is dropped (its instance is solved again) and cut from the file, so the next append
+    starts a fresh line; a malformed line before it is an error.
+
+    :raises InstanceFileError: on a malformed line that is not the last.
+    """
+    if not os.path.exists(path):
+        return []
+    with open(path, "rb") as f:
+        data = f.read()
+    lines = data.split(b"\n")
+    sols, good = [], 0
+    for k, line in enumerate(lines):
+        last = k == len(lines) - 1  # no newline after it: its write may have been interrupted
+        if line.strip():
+            try:
+                rec = json.loads(line)
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                if last:
+                    break
+                raise _fail(path, f"line {k + 1}", "is not JSON") from None
+            if last:
+                break  # complete but without its newline: solved again rather than trusted
+            sols.append(_parse_solution(rec, dim, k, path))
+        good += len(line) + 1
+    if good < len(data):
+        with open(path, "r+b") as f:
+            f.truncate(good)
+    return sols
+
+
+def _parse_solution(s: Any, dim: int, k: int, path: str | os.PathLike) -> Solution:
+    sid = str(s.get("id", f"i{k}")) if isinstance(s, dict) else f"i{k}"
+    where = f"solution {sid!r}"
+    if not isinstance(s, dict) or not isinstance(s.get("placements"), list):
+        raise _fail(path, where, "needs a 'placements' list")
+    pl = s["placements"]
+    n = len(pl)
+    pos = np.zeros((n, dim), dtype=np.int64)
+    siz = np.zeros((n, dim), dtype=np.int64)
+    seen = set()
+    for p in pl:
+        try:
+            i = int(p["item"])
+            pos[i] = p["position"]
+            siz[i] = p["size"]
+        except (KeyError, TypeError, ValueError, IndexError) as e:
+            raise _fail(path, where, f"bad placement {p!r} ({e})") from None
+        if i in seen:
+            raise _fail(path, where, f"item {i} placed twice")
+        seen.add(i)
+    extra = {k2: v for k2, v in s.items() if k2 not in ("id", "placements", "reward", "seconds")}
+    return Solution(sid, pos, siz, float(s.get("reward", 0.0)), float(s.get("seconds", 0.0)), extra)
 
 
 def load_solutions(path: str | os.PathLike) -> tuple[int, str, list[Solution]]:
@@ -183,27 +254,5 @@ def load_solutions(path: str | os.PathLike) -> tuple[int, str, list[Solution]]:
     raw = data.get("solutions")
     if not isinstance(raw, list):
         raise _fail(path, "", "'solutions' must be a list")
-    sols = []
-    for k, s in enumerate(raw):
-        sid = str(s.get("id", f"i{k}")) if isinstance(s, dict) else f"i{k}"
-        where = f"solution {sid!r}"
-        if not isinstance(s, dict) or not isinstance(s.get("placements"), list):
-            raise _fail(path, where, "needs a 'placements' list")
-        pl = s["placements"]
-        n = len(pl)
-        pos = np.zeros((n, dim), dtype=np.int64)
-        siz = np.zeros((n, dim), dtype=np.int64)
-        seen = set()
-        for p in pl:
-            try:
-                i = int(p["item"])
-                pos[i] = p["position"]
-                siz[i] = p["size"]
-            except (KeyError, TypeError, ValueError, IndexError) as e:
-                raise _fail(path, where, f"bad placement {p!r} ({e})") from None
-            if i in seen:
-                raise _fail(path, where, f"item {i} placed twice")
-            seen.add(i)
-        extra = {k2: v for k2, v in s.items() if k2 not in ("id", "placements", "reward", "seconds")}
-        sols.append(Solution(sid, pos, siz, float(s.get("reward", 0.0)), float(s.get("seconds", 0.0)), extra))
+    sols = [_parse_solution(s, dim, k, path) for k, s in enumerate(raw)]
     return dim, str(data.get("solver", "")), sols

@@ -12,7 +12,7 @@ import importlib
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -90,7 +90,13 @@ def _warm_up(method: str, dim: int, opts: SolveOptions) -> None:
 
 
 def solve_instances(
-    instances: InstanceSet, method: str, opts: SolveOptions, *, progress: bool = False, jobs: int = 1
+    instances: InstanceSet,
+    method: str,
+    opts: SolveOptions,
+    *,
+    progress: bool = False,
+    jobs: int = 1,
+    on_solution: Callable[[Solution], None] | None = None,
 ) -> list[Solution]:
     """Run ``method`` on every instance; every packing is checked for feasibility before it is returned.
 
@@ -98,6 +104,9 @@ def solve_instances(
         still solved, and timed, on its own, and every method is deterministic per instance, so the
         packings do not depend on ``jobs``; the times do when ``jobs`` (times CP-SAT's ``workers``)
         exceeds the free cores.
+    :param on_solution: called with each solution as soon as it is checked, in the order they finish (with
+        ``jobs > 1`` not always the instances' order), e.g. to save it before the next one is done.
+    :return: the solutions in the instances' order.
     :raises RuntimeError: if a method returns an infeasible packing (a bug: never written to a file).
     """
     get_method(method)  # an unknown method or a missing extra fails here, before any process starts
@@ -107,17 +116,23 @@ def solve_instances(
         from tqdm import tqdm
 
         bar = tqdm(total=n, desc=method, unit="inst", file=sys.stderr)
-    out: list[Solution] = []
+    out: list[Solution | None] = [None] * n
+
+    def done(k: int, sol: Solution) -> None:
+        out[k] = sol
+        if on_solution is not None:
+            on_solution(sol)
+        if bar is not None:
+            bar.update()
+
     try:
         if jobs <= 1 or n <= 1:
             _warm_up(method, instances.dim, opts)
-            for iid, items in zip(instances.ids, instances.items):
-                out.append(_solve_one(method, instances.dim, opts, iid, items))
-                if bar is not None:
-                    bar.update()
+            for k, (iid, items) in enumerate(zip(instances.ids, instances.items)):
+                done(k, _solve_one(method, instances.dim, opts, iid, items))
         else:
             import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
+            from concurrent.futures import ProcessPoolExecutor, as_completed
 
             # spawn: torch and OpenMP do not survive fork in a process that has used them
             with ProcessPoolExecutor(
@@ -126,16 +141,19 @@ def solve_instances(
                 initializer=_warm_up,
                 initargs=(method, instances.dim, opts),
             ) as pool:
-                args = zip(instances.ids, instances.items)
-                futures = [pool.submit(_solve_one, method, instances.dim, opts, iid, items) for iid, items in args]
-                for f in futures:
-                    out.append(f.result())
-                    if bar is not None:
-                        bar.update()
+                args = enumerate(zip(instances.ids, instances.items))
+                futures = {pool.submit(_solve_one, method, instances.dim, opts, iid, items): k for k, (iid, items) in args}
+                try:
+                    for f in as_completed(futures):
+                        done(futures[f], f.result())
+                except BaseException:
+                    for f in futures:  # an error or Ctrl-C should not wait for every queued instance
+                        f.cancel()
+                    raise
     finally:
         if bar is not None:
             bar.close()
-    return out
+    return [s for s in out if s is not None]
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:

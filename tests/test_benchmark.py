@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import os
 
+import numpy as np
 import pytest
 
 from sb3_r2.benchmark import score
@@ -86,3 +87,46 @@ def test_a_folder_is_not_resumed_with_other_settings(tmp_path, capsys):
     assert main([*argv[:-4], "3", "--methods", "lego"]) == 2
     assert "holds 2 instances, not --count 3" in capsys.readouterr().err
     assert len(load_solutions(out / "solutions" / "2d_10_lego.json")[2]) == 2
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_an_interrupted_cell_keeps_its_solved_instances(tmp_path, monkeypatch, capsys, jobs):
+    """Killed mid-cell, the benchmark resumes with only the unsolved instances and ends with the packings of an
+    uninterrupted run (mcts is seeded per instance); the partial file is gone once the cell is written."""
+    from sb3_r2 import cli
+
+    argv = ["benchmark", "--quick", "--dims", "2", "--count", "4", "--methods", "mcts", "--no-figures", "--simulations", "4"]
+    assert main([*argv, "--out", str(tmp_path / "whole")]) == 0
+    whole = load_solutions(tmp_path / "whole" / "solutions" / "2d_10_mcts.json")[2]
+
+    solve_one, calls = cli._solve_one, []
+
+    def interrupted(method, dim, opts, iid, items):
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        calls.append(iid)
+        return solve_one(method, dim, opts, iid, items)
+
+    out = tmp_path / "resumed"
+    monkeypatch.setattr(cli, "_solve_one", interrupted)
+    assert main([*argv, "--out", str(out)]) == 130  # jobs 1 here: the patch does not reach worker processes
+    partial = out / "solutions" / "2d_10_mcts.partial.jsonl"
+    assert not (out / "solutions" / "2d_10_mcts.json").exists() and len(partial.read_text().splitlines()) == 2
+    with open(partial, "a") as f:
+        f.write('{"id": "2d-10')  # a kill in the middle of the next append
+    monkeypatch.setattr(cli, "_solve_one", solve_one)
+    solved = []
+    real = cli.solve_instances
+
+    def spy(inst, *a, **k):
+        solved.extend(inst.ids)
+        return real(inst, *a, **k)
+
+    monkeypatch.setattr(cli, "solve_instances", spy)
+    assert main([*argv, "--out", str(out), "--jobs", str(jobs)]) == 0
+    assert "resuming, 2 of 4 instances already solved" in capsys.readouterr().err
+    assert solved == [s.id for s in whole[2:]] and calls == [s.id for s in whole[:2]]
+    resumed = load_solutions(out / "solutions" / "2d_10_mcts.json")[2]
+    assert [s.id for s in resumed] == [s.id for s in whole] and not partial.exists()
+    for a, b in zip(resumed, whole):
+        assert np.array_equal(a.positions, b.positions) and np.array_equal(a.sizes, b.sizes) and a.reward == b.reward

@@ -21,6 +21,7 @@ from sb3_r2.envs import (
     save_instances,
     save_solutions,
 )
+from sb3_r2.envs.instances import append_solution, load_appended_solutions
 
 
 @settings(max_examples=60, deadline=None)
@@ -83,6 +84,44 @@ def test_solutions_round_trip(tmp_path):
     np.testing.assert_array_equal(sols[0].positions, pos)
     np.testing.assert_array_equal(sols[0].sizes, sizes)
     assert sols[0].reward == 1.0 and sols[0].extra == {"optimal": True}
+
+
+def _sols(k: int) -> list[Solution]:
+    packings = [generate(2, 3 + i, 10, i, return_solution=True)[1:] for i in range(k)]
+    return [Solution(f"s{i}", pos, size, 1.0, 0.1 * i, {"optimal": i % 2 == 0}) for i, (pos, size) in enumerate(packings)]
+
+
+@settings(max_examples=40, deadline=None)
+@given(cut=st.floats(0, 1))
+def test_appended_solutions_survive_a_kill_at_any_byte(tmp_path_factory, cut):
+    """A kill mid-append loses at most the solution being written, and the next append starts a clean line."""
+    path = tmp_path_factory.mktemp("append") / "cell.partial.jsonl"
+    sols = _sols(4)
+    for s in sols:
+        append_solution(path, s)
+    data = path.read_bytes()
+    n = int(cut * len(data))
+    path.write_bytes(data[:n])
+    back = load_appended_solutions(path, 2)
+    kept = data[:n].count(b"\n")  # the lines that were whole, newline included
+    assert [s.id for s in back] == [s.id for s in sols[:kept]]
+    for a, b in zip(back, sols):
+        assert np.array_equal(a.positions, b.positions) and np.array_equal(a.sizes, b.sizes)
+        assert (a.reward, a.seconds, a.extra) == (b.reward, b.seconds, b.extra)
+    for s in sols[kept:]:  # the interrupted run goes on
+        append_solution(path, s)
+    assert [s.id for s in load_appended_solutions(path, 2)] == [s.id for s in sols]
+
+
+def test_appended_solutions_missing_file_and_bad_middle_line(tmp_path):
+    assert load_appended_solutions(tmp_path / "none.jsonl", 2) == []
+    path = tmp_path / "bad.partial.jsonl"
+    for s in _sols(2):
+        append_solution(path, s)
+    lines = path.read_text().split("\n")
+    path.write_text("\n".join([lines[0], "{oops", lines[1], ""]))
+    with pytest.raises(InstanceFileError, match="line 2: is not JSON"):
+        load_appended_solutions(path, 2)
 
 
 def _write(tmp_path, obj) -> str:
