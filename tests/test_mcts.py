@@ -121,6 +121,46 @@ def test_one_evaluator_call_per_wave():
     assert calls[1:] == [5] * 6  # early waves: no terminal leaves, so every tree adds one leaf to the one batch
 
 
+def _ranked(r):
+    return ranked_values(r, threshold=0.8, max_reward=1.0)
+
+
+@pytest.mark.parametrize("evaluator", ["rollout", "network"])
+@pytest.mark.parametrize("dim,n_items,side,sims", [(2, 3, 4, 150), (3, 3, 4, 150), (2, 12, 10, 60), (3, 9, 10, 60)])
+def test_single_tree_descent_matches_the_batched_wave(dim, n_items, side, sims, evaluator):
+    """search() on one tree takes the scalar path (_wave_one); it must build the tree _wave builds, bit for bit:
+    the same nodes, visits, values and priors, and the same draws of a roll-out evaluator's generator (small
+    instances with many simulations re-visit terminal nodes, scored by a ranked terminal value)."""
+    from sb3_r2.r2zero.r2zero import R2Zero
+
+    env = BinPackEnv(dim=dim, n_items=n_items)
+    env.reset(options={"items": generate(dim, n_items, side, np.random.default_rng(n_items))})
+    root = env.get_state()
+    model = R2Zero("SetPolicy", BinPackEnv(dim=dim, n_items=n_items), seed=0, device="cpu") if evaluator == "network" else None
+    trees = []
+    for _ in range(2):
+        rng = np.random.default_rng(5)
+        rollout = BinPackEnv(dim=dim, n_items=n_items)
+        evaluate = model._network_evaluator() if model else random_rollout_evaluator(rollout, _ranked, rng)
+        s = BatchedMCTS(env, evaluate, _ranked, n_trees=1, n_actions=env.action_space.n, dirichlet_fraction=0.0, rng=rng)
+        s.set_roots([0], [root])
+        trees.append((s, rng))
+    (one, rng_one), (batched, rng_batched) = trees
+    one.search([0], sims)
+    batched.root_prior[0] = batched.prior[0, 0]
+    for _ in range(sims):
+        batched._wave(np.array([0]))
+    assert one.stats["waves"] == batched.stats["waves"] == sims
+    n = int(one.n_nodes[0])
+    assert n == batched.n_nodes[0] and n > 1
+    if side == 4:
+        assert (one.visits[0, :n][one.terminal[0, :n]] > 1).any(), "no terminal re-visit was exercised"
+    for name in ("visits", "value_sum", "terminal", "returns", "prior", "children"):
+        assert np.array_equal(getattr(one, name)[0, :n], getattr(batched, name)[0, :n]), name
+    assert rng_one.random() == rng_batched.random()
+    check_invariants(one, 0)
+
+
 class ChainEnv(gym.Env):
     """Pick ``n`` digits; reward 1 only for the target sequence (no search protocol: deep-copy fallback)."""
 

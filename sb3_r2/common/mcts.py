@@ -2,7 +2,9 @@
 
 One *simulation wave* descends every tree once (vectorised over the ``B`` trees with numpy), expands
 one leaf per tree with the simulator, evaluates all new leaves with **one** call of the leaf evaluator
-(one network forward pass for the whole batch, as in DeepMind's mctx) and backs the values up.
+(one network forward pass for the whole batch, as in DeepMind's mctx) and backs the values up. With one
+tree (solving a single instance) the same wave runs on ``(K,)`` rows in plain Python, which builds the
+same tree bit for bit with far less numpy overhead per simulation.
 
 Storage is array based, like mctx: node ``i`` of tree ``b`` has ``visits[b, i]``, ``value_sum[b, i]``,
 ``terminal[b, i]``, ``returns[b, i]`` (the MDP return accumulated from the start of the game) and, per
@@ -364,8 +366,13 @@ class BatchedMCTS:
                 if m > 1:
                     p[i, legal] = (1 - f) * p[i, legal] + f * self.rng.dirichlet(np.full(m, self.dirichlet_alpha))
         self.root_prior[trees] = p
-        for _ in range(int(n_simulations)):
-            self._wave(trees)
+        if len(trees) == 1:  # a single tree (solving one instance): the scalar descent has far less numpy overhead
+            b = int(trees[0])
+            for _ in range(int(n_simulations)):
+                self._wave_one(b)
+        else:
+            for _ in range(int(n_simulations)):
+                self._wave(trees)
         self.stats["search_s"] += time.perf_counter() - t0
         return self.root_counts(trees)
 
@@ -379,6 +386,77 @@ class BatchedMCTS:
         """Mean value of each root, shape ``(n,)``."""
         trees = np.asarray(trees, dtype=np.int64)
         return self.value_sum[trees, 0] / np.maximum(self.visits[trees, 0], 1)
+
+    def _wave_one(self, b: int) -> None:
+        """:meth:`_wave` for one tree ``b``: the same selection arithmetic on ``(K,)`` rows instead of ``(n, K)``
+        blocks, so it visits the same nodes and stores the same values bit for bit (tested against it)."""
+        if int(self.n_nodes[b]) + 1 > self.capacity:
+            self._grow(int(self.n_nodes[b]) + 1)
+        visits, value_sum, terminal, returns, children = (
+            self.visits[b],
+            self.value_sum[b],
+            self.terminal[b],
+            self.returns[b],
+            self.children[b],
+        )
+        neg = np.finfo(np.float64).min
+        node, path = 0, [0]
+        prior = self.root_prior[b]
+        while True:
+            ch = children[node]
+            chc = np.maximum(ch, 0)
+            cv = np.where(ch >= 0, visits[chc], 0)
+            nv = visits[node]
+            q = np.where(cv > 0, value_sum[chc] / np.maximum(cv, 1), value_sum[node] / max(nv, 1))
+            term = (ch >= 0) & terminal[chc]
+            if term.any():
+                q = np.where(term, self.terminal_value(returns[chc]), q)
+            score = q + self.c_puct * prior * (np.sqrt(nv) / (1.0 + cv))
+            a = int(np.where(prior >= 0, score, neg).argmax())
+            nxt = int(ch[a])
+            if nxt < 0:
+                break
+            node = nxt
+            path.append(node)
+            if terminal[node]:
+                break
+            prior = self.prior[b, node]
+        if nxt >= 0:  # a terminal re-visit: the leaf is the last node on the path
+            value = float(self.terminal_value(returns[node : node + 1])[0])
+        else:
+            t0 = time.perf_counter()
+            self.sim.set_state(self.states[b][node])
+            ob, r, term_, trunc, _ = self.sim.step(a)
+            new_id = int(self.n_nodes[b])
+            self.n_nodes[b] = new_id + 1
+            self.states[b].append(self.sim.get_state())
+            children[node, a] = new_id
+            returns[new_id] = returns[node] + float(r)
+            done = bool(term_ or trunc)
+            terminal[new_id] = done
+            path.append(new_id)
+            if done:
+                self.prior[b, new_id] = -1.0
+                visits[new_id] = 0
+                value_sum[new_id] = 0.0
+                value = float(self.terminal_value(returns[new_id : new_id + 1])[0])
+                self.stats["env_s"] += time.perf_counter() - t0
+            else:
+                mk = np.array(self.sim.action_masks(), dtype=bool)[None]
+                self.stats["env_s"] += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                priors, v = self.evaluate([ob], [self.states[b][new_id]], returns[new_id : new_id + 1].copy(), mk)
+                self.stats["evaluate_s"] += time.perf_counter() - t0
+                tb, nodes = np.array([b]), np.array([new_id])
+                self._store_eval(tb, nodes, mk, priors, v)
+                visits[new_id] = 0  # counted again by the backup below
+                value_sum[new_id] = 0.0
+                value = float(np.asarray(v, dtype=np.float64)[0])
+        for i in path:
+            visits[i] += 1
+            value_sum[i] += value
+        self.stats["simulations"] += 1
+        self.stats["waves"] += 1
 
     def _wave(self, trees: np.ndarray) -> None:
         """One simulation in every tree of ``trees``: select, expand, evaluate (one batch), back up."""
