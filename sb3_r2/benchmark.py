@@ -431,6 +431,8 @@ def run(args: argparse.Namespace) -> int:
         for k, v in QUICK.items():
             if getattr(args, k) == FULL[k]:
                 setattr(args, k, v)
+    if 2 not in args.dims and set(args.methods) <= TWO_D_ONLY:
+        raise ValueError(f"nothing to run: {', '.join(args.methods)} runs on 2D only; add --dims 2 or other --methods")
     opts = options_from_args(args)
     opts = replace(opts, time_limit=None)
     os.makedirs(args.out, exist_ok=True)

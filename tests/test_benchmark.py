@@ -87,6 +87,8 @@ def test_a_folder_is_not_resumed_with_other_settings(tmp_path, capsys):
     assert main([*argv[:-4], "3", "--methods", "lego"]) == 2
     assert "holds 2 instances, not --count 3" in capsys.readouterr().err
     assert len(load_solutions(out / "solutions" / "2d_10_lego.json")[2]) == 2
+    assert main(["benchmark", "--quick", "--out", str(tmp_path / "none"), "--dims", "3", "--methods", "rectpack"]) == 2
+    assert "nothing to run: rectpack runs on 2D only" in capsys.readouterr().err and not (tmp_path / "none").exists()
 
 
 @pytest.mark.parametrize("jobs", [1, 2])
