@@ -197,9 +197,22 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
     out_pos = np.empty((cap, 3), np.int64)
     # per (row, x): the placed items overlapping the footprint along x (``lx``) and those whose far x face is
     # at x (``tx``). Every item the checks below can hit is in one of them: the drop height and the y
-    # tightness need the x overlap, and so does support (the footprint centre lies strictly inside it)
-    lx = np.empty(p, np.int64)
-    txl = np.empty(p, np.int64)
+    # tightness need the x overlap, and so does support (the footprint centre lies strictly inside it).
+    # ``tx`` depends on x only and ``lx`` on (x, the row's x extent a), so both are listed once and shared by
+    # every row with that extent (many rows share one: items are cut from a small integer cube)
+    nx = xs.shape[0]
+    t_cnt = np.zeros(nx, np.int64)
+    t_idx = np.empty((nx, p), np.int64)
+    for xi in range(nx):
+        for k in range(p):
+            if phi[k, 0] == xs[xi]:
+                t_idx[xi, t_cnt[xi]] = k
+                t_cnt[xi] += 1
+    amax = 0
+    for r in range(n_rows):
+        amax = max(amax, o_size[r, 0])
+    l_cnt = np.full((amax + 1, nx), -1, np.int64)
+    l_idx = np.empty((amax + 1, nx, p), np.int64)
     # yface[y]: some item of ``lx`` ends at y, which y tightness needs (off y = 0): other y are skipped unchecked
     yface = np.zeros(ys[-1] + 1, np.bool_)
     skip_y = strict and ys.shape[0] > 1
@@ -211,16 +224,19 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
         a = o_size[r, 0]
         b = o_size[r, 1]
         c = o_size[r, 2]
-        for x in xs:
-            q = 0
-            nt = 0
-            for k in range(p):
-                if x < phi[k, 0] and plo[k, 0] < x + a:
-                    lx[q] = k
-                    q += 1
-                elif phi[k, 0] == x:
-                    txl[nt] = k
-                    nt += 1
+        for xi in range(nx):
+            x = xs[xi]
+            if l_cnt[a, xi] < 0:
+                q = 0
+                for k in range(p):
+                    if x < phi[k, 0] and plo[k, 0] < x + a:
+                        l_idx[a, xi, q] = k
+                        q += 1
+                l_cnt[a, xi] = q
+            q = l_cnt[a, xi]
+            lx = l_idx[a, xi]
+            nt = t_cnt[xi]
+            txl = t_idx[xi]
             if skip_y:
                 for u in range(q):
                     yface[phi[lx[u], 1]] = True
