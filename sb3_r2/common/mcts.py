@@ -387,6 +387,28 @@ class BatchedMCTS:
         trees = np.asarray(trees, dtype=np.int64)
         return self.value_sum[trees, 0] / np.maximum(self.visits[trees, 0], 1)
 
+    def _expand(self, b: int, parent: int, a: int) -> tuple[int, Any, float | None]:
+        """Step the simulator from node ``parent`` of tree ``b`` by action ``a`` and store the new child.
+
+        :return: ``(new node, its observation, its terminal value or None when it is not terminal)``; a
+            non-terminal child still needs its evaluation (:meth:`_store_eval`).
+        """
+        self.sim.set_state(self.states[b][parent])
+        ob, r, term, trunc, _ = self.sim.step(a)
+        new_id = int(self.n_nodes[b])
+        self.n_nodes[b] = new_id + 1
+        self.states[b].append(self.sim.get_state())
+        self.children[b, parent, a] = new_id
+        self.returns[b, new_id] = self.returns[b, parent] + float(r)
+        done = bool(term or trunc)
+        self.terminal[b, new_id] = done
+        if not done:
+            return new_id, ob, None
+        self.prior[b, new_id] = -1.0
+        self.visits[b, new_id] = 0
+        self.value_sum[b, new_id] = 0.0
+        return new_id, ob, float(self.terminal_value(self.returns[b, new_id : new_id + 1])[0])
+
     def _wave_one(self, b: int) -> None:
         """:meth:`_wave` for one tree ``b``: the same selection arithmetic on ``(K,)`` rows instead of ``(n, K)``
         blocks, so it visits the same nodes and stores the same values bit for bit (tested against it)."""
@@ -425,21 +447,10 @@ class BatchedMCTS:
             value = float(self.terminal_value(returns[node : node + 1])[0])
         else:
             t0 = time.perf_counter()
-            self.sim.set_state(self.states[b][node])
-            ob, r, term_, trunc, _ = self.sim.step(a)
-            new_id = int(self.n_nodes[b])
-            self.n_nodes[b] = new_id + 1
-            self.states[b].append(self.sim.get_state())
-            children[node, a] = new_id
-            returns[new_id] = returns[node] + float(r)
-            done = bool(term_ or trunc)
-            terminal[new_id] = done
+            new_id, ob, done_value = self._expand(b, node, a)
             path.append(new_id)
-            if done:
-                self.prior[b, new_id] = -1.0
-                visits[new_id] = 0
-                value_sum[new_id] = 0.0
-                value = float(self.terminal_value(returns[new_id : new_id + 1])[0])
+            if done_value is not None:
+                value = done_value
                 self.stats["env_s"] += time.perf_counter() - t0
             else:
                 mk = np.array(self.sim.action_masks(), dtype=bool)[None]
@@ -512,22 +523,10 @@ class BatchedMCTS:
         t0 = time.perf_counter()
         pending, obs, masks = [], [], []
         for i in np.flatnonzero(~revisit):
-            b, parent, a = int(trees[i]), int(exp_parent[i]), int(exp_action[i])
-            self.sim.set_state(self.states[b][parent])
-            ob, r, term, trunc, _ = self.sim.step(a)
-            new_id = int(self.n_nodes[b])
-            self.n_nodes[b] = new_id + 1
-            self.states[b].append(self.sim.get_state())
-            self.children[b, parent, a] = new_id
-            self.returns[b, new_id] = self.returns[b, parent] + float(r)
-            done = bool(term or trunc)
-            self.terminal[b, new_id] = done
+            new_id, ob, done_value = self._expand(int(trees[i]), int(exp_parent[i]), int(exp_action[i]))
             leaf[i] = new_id
-            if done:
-                self.prior[b, new_id] = -1.0
-                self.visits[b, new_id] = 0
-                self.value_sum[b, new_id] = 0.0
-                values[i] = float(self.terminal_value(self.returns[b, new_id : new_id + 1])[0])
+            if done_value is not None:
+                values[i] = done_value
             else:
                 pending.append(i)
                 obs.append(ob)
