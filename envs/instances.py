@@ -6,6 +6,11 @@ Formats (other tools read them, so the shapes are fixed)::
     {"format": "sb3-r2/solutions@1", "dim": 2, "solver": "lego",
      "solutions": [{"id": "i0", "placements": [{"item": 0, "position": [x, y], "size": [sx, sy]}],
                     "reward": 0.93, "seconds": 0.01}]}
+
+A run in progress appends its solutions to a JSON-lines file, one line per instance (an entry of the
+``"solutions"`` list); its first line may name the run that writes it::
+
+    {"format": "sb3-r2/partial-solutions@1", "run": {"method": "cpsat", "dim": 2, "options": {...}}}
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import numpy as np
 
 __all__ = [
     "INSTANCES_FORMAT",
+    "PARTIAL_FORMAT",
     "SOLUTIONS_FORMAT",
     "InstanceFileError",
     "InstanceSet",
@@ -27,6 +33,7 @@ __all__ = [
     "load_appended_solutions",
     "load_instances",
     "load_solutions",
+    "open_appended_solutions",
     "parse_items",
     "save_instances",
     "save_solutions",
@@ -35,6 +42,7 @@ __all__ = [
 
 INSTANCES_FORMAT = "sb3-r2/instances@1"
 SOLUTIONS_FORMAT = "sb3-r2/solutions@1"
+PARTIAL_FORMAT = "sb3-r2/partial-solutions@1"
 
 
 class InstanceFileError(ValueError):
@@ -179,28 +187,28 @@ def save_solutions(path: str | os.PathLike, dim: int, solver: str, solutions: li
     write_json_atomic(path, {"format": SOLUTIONS_FORMAT, "dim": dim, "solver": solver, "solutions": out})
 
 
-def append_solution(path: str | os.PathLike, s: Solution) -> None:
-    """Append ``s`` as one JSON line to ``path`` and flush it to disk, so that a run killed at any moment keeps
-    every instance finished before (:func:`load_appended_solutions` reads them back)."""
+def _append_line(path: str | os.PathLike, record: dict[str, Any]) -> None:
     with open(path, "a", encoding="utf-8") as f:
-        f.write(json.dumps(solution_record(s)) + "\n")
+        f.write(json.dumps(record) + "\n")
         f.flush()
         os.fsync(f.fileno())
 
 
-def load_appended_solutions(path: str | os.PathLike, dim: int) -> list[Solution]:
-    """The solutions :func:`append_solution` wrote to ``path`` (none when it does not exist). A last line cut off
-    by a kill mid-write is dropped (its instance is solved again) and cut from the file, so the next append
-    starts a fresh line; a malformed line before it is an error.
+def append_solution(path: str | os.PathLike, s: Solution) -> None:
+    """Append ``s`` as one JSON line to ``path`` and flush it to disk, so that a run killed at any moment keeps
+    every instance finished before (:func:`load_appended_solutions` reads them back)."""
+    _append_line(path, solution_record(s))
 
-    :raises InstanceFileError: on a malformed line that is not the last.
-    """
+
+def _read_appended(path: str | os.PathLike) -> tuple[dict[str, Any] | None, list[tuple[int, Any]]]:
+    """The header and the ``(line index, record)`` of every complete line of ``path``; a torn last line is cut
+    from the file, so the next append starts a fresh line."""
     if not os.path.exists(path):
-        return []
+        return None, []
     with open(path, "rb") as f:
         data = f.read()
     lines = data.split(b"\n")
-    sols, good = [], 0
+    records, good = [], 0
     for k, line in enumerate(lines):
         last = k == len(lines) - 1  # no newline after it: its write may have been interrupted
         if line.strip():
@@ -212,12 +220,59 @@ def load_appended_solutions(path: str | os.PathLike, dim: int) -> list[Solution]
                 raise _fail(path, f"line {k + 1}", "is not JSON") from None
             if last:
                 break  # complete but without its newline: solved again rather than trusted
-            sols.append(_parse_solution(rec, dim, k, path))
+            records.append((k, rec))
         good += len(line) + 1
     if good < len(data):
         with open(path, "r+b") as f:
             f.truncate(good)
-    return sols
+    header = None
+    if records and isinstance(records[0][1], dict) and records[0][1].get("format") == PARTIAL_FORMAT:
+        header = records.pop(0)[1]
+        if not isinstance(header.get("run"), dict):
+            raise _fail(path, "line 1", "needs a 'run' object")
+    return header, records
+
+
+def load_appended_solutions(path: str | os.PathLike, dim: int) -> list[Solution]:
+    """The solutions :func:`append_solution` wrote to ``path`` (none when it does not exist), without its header
+    line. A last line cut off by a kill mid-write is dropped (its instance is solved again) and cut from the
+    file, so the next append starts a fresh line; a malformed line before it is an error.
+
+    :raises InstanceFileError: on a malformed line that is not the last.
+    """
+    return [_parse_solution(rec, dim, k, path) for k, rec in _read_appended(path)[1]]
+
+
+def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in d.items():
+        if isinstance(value, dict) and value:
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def open_appended_solutions(path: str | os.PathLike, dim: int, run: dict[str, Any]) -> list[Solution]:
+    """Open ``path`` for a run described by ``run`` (what decides its packings, e.g. method and options): the
+    solutions already there, after checking that its header names the same run; a new or empty file gets the
+    header. A file without a header (as written before headers existed) is trusted as it is.
+
+    :raises InstanceFileError: if the file was written by another run, or on a malformed line.
+    """
+    run = json.loads(json.dumps(run, default=str))  # as it reads back: tuples become lists
+    header, records = _read_appended(path)
+    if header is not None and header["run"] != run:
+        theirs, ours = _flat(header["run"]), _flat(run)
+        diff = [
+            f"{key} {json.dumps(theirs.get(key))} there, {json.dumps(ours.get(key))} here"
+            for key in sorted(set(theirs) | set(ours))
+            if theirs.get(key) != ours.get(key)
+        ]
+        raise _fail(path, "header", f"was written by another run ({'; '.join(diff)}): rerun with its settings or remove it")
+    if header is None and not records:
+        _append_line(path, {"format": PARTIAL_FORMAT, "run": run})
+    return [_parse_solution(rec, dim, k, path) for k, rec in records]
 
 
 def _parse_solution(s: Any, dim: int, k: int, path: str | os.PathLike) -> Solution:

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import functools
 import json
 import os
 import sys
@@ -48,13 +47,9 @@ from sb3_r2.baselines import METHODS, SolveOptions, score
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.instances import (
     InstanceSet,
-    Solution,
-    append_solution,
-    load_appended_solutions,
     load_instances,
     load_solutions,
     save_instances,
-    save_solutions,
     write_json_atomic,
 )
 
@@ -145,6 +140,8 @@ def run_benchmark(
     :param jobs: processes solving a cell's instances side by side (:func:`sb3_r2.cli.solve_instances`);
         CP-SAT's cells use fewer when ``jobs`` times its workers would exceed the cores (:func:`cell_jobs`).
     """
+    from sb3_r2.cli import solve_to_file
+
     for dim in dims:
         for n in sizes:
             inst = test_set(out, dim, n, count, seed, side)
@@ -167,39 +164,14 @@ def run_benchmark(
                             limit = float(time_limit)
                         cell_opts = replace(cell_opts, time_limit=max(float(limit), 0.1))
                     t0 = time.perf_counter()
-                    sols = _solve_cell(path, inst, method, cell_opts, progress=progress, jobs=cell_jobs(method, jobs, opts))
+                    cell = cell_jobs(method, jobs, opts)
+                    sols = solve_to_file(path, inst, method, cell_opts, progress=progress, jobs=cell)[0]
                     if progress:
                         print(f"{dim}D-{n} {method}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
                 if method == "r2":
                     sols = sols if sols is not None else load_solutions(path)[2]
                     r2_seconds = float(np.mean([s.seconds for s in sols]))
     return collect_rows(out)
-
-
-def _solve_cell(path: str, inst: InstanceSet, method: str, opts: SolveOptions, *, progress: bool, jobs: int) -> list[Solution]:
-    """Solve one cell into the solutions file ``path``. Each instance is appended to ``path``'s ``.partial.jsonl``
-    as soon as it is solved, and an interrupted cell resumes from it with only the missing instances: every
-    method is deterministic per instance, so the resumed cell holds the packings an uninterrupted one would.
-    The partial file is removed once the cell's file is written."""
-    from sb3_r2.cli import solve_instances
-
-    partial = path.removesuffix(".json") + ".partial.jsonl"
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    wanted = set(inst.ids)
-    have = {s.id: s for s in load_appended_solutions(partial, inst.dim) if s.id in wanted}
-    todo = [k for k, iid in enumerate(inst.ids) if iid not in have]
-    if have and progress:
-        print(f"{os.path.basename(path)}: resuming, {len(have)} of {len(inst)} instances already solved", file=sys.stderr)
-    if todo:
-        rest = InstanceSet(inst.dim, [inst.items[k] for k in todo], [inst.ids[k] for k in todo])
-        save = functools.partial(append_solution, partial)
-        for s in solve_instances(rest, method, opts, progress=progress, jobs=jobs, on_solution=save):
-            have[s.id] = s
-    sols = [have[iid] for iid in inst.ids]
-    save_solutions(path, inst.dim, method, sols)
-    if os.path.exists(partial):
-        os.remove(partial)
-    return sols
 
 
 def collect_rows(out: str) -> list[dict]:

@@ -13,7 +13,8 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import asdict, replace
+from functools import partial
 
 import numpy as np
 
@@ -21,9 +22,18 @@ from sb3_r2.baselines import METHODS, MissingDependencyError, SolveOptions, get_
 from sb3_r2.common.argtypes import positive_int
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import check_packing, packing_reward
-from sb3_r2.envs.instances import InstanceFileError, InstanceSet, Solution, load_instances, save_instances, save_solutions
+from sb3_r2.envs.instances import (
+    InstanceFileError,
+    InstanceSet,
+    Solution,
+    append_solution,
+    load_instances,
+    open_appended_solutions,
+    save_instances,
+    save_solutions,
+)
 
-__all__ = ["main", "solve_instances"]
+__all__ = ["main", "partial_path", "solve_instances", "solve_to_file"]
 
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("sb3_r2.r2zero.cli", "train an R2Zero model (Algorithm 1)"),
@@ -156,6 +166,65 @@ def solve_instances(
     return [s for s in out if s is not None]
 
 
+def partial_path(path: str | os.PathLike) -> str:
+    """Where :func:`solve_to_file` keeps the instances solved so far: ``x.json`` -> ``x.partial.jsonl``."""
+    return os.fspath(path).removesuffix(".json") + ".partial.jsonl"
+
+
+def solve_to_file(
+    path: str | os.PathLike,
+    instances: InstanceSet,
+    method: str,
+    opts: SolveOptions,
+    *,
+    progress: bool = False,
+    jobs: int = 1,
+) -> tuple[list[Solution], int]:
+    """Solve ``instances`` into the solutions file ``path``, keeping every solved instance on the way.
+
+    Each solution is appended to :func:`partial_path` as soon as it is checked, and a run interrupted at any
+    moment resumes from it with only the missing instances. Every method is deterministic per instance, so
+    the resumed file holds the packings an uninterrupted run would write (the resumed instances keep the
+    times measured when they were solved). The partial file's header names the method and ``opts``; resuming
+    with others is refused, and a kept packing that does not fit its instance (another instances file with
+    the same ids) is an error. The partial file is removed once ``path`` is written.
+
+    :param progress: a progress bar, and a line saying how many instances are resumed.
+    :param jobs: as in :func:`solve_instances`; not part of the header (the packings do not depend on it).
+    :return: the solutions in the instances' order, and how many of them were kept from an earlier run.
+    :raises InstanceFileError: on a partial file of another run, or a kept packing that does not fit.
+    """
+    get_method(method)  # an unknown method or a missing extra fails before the partial file is touched
+    part = partial_path(path)
+    d = os.path.dirname(part)
+    if d:
+        os.makedirs(d, exist_ok=True)
+    run = {"method": method, "dim": instances.dim, "options": asdict(opts)}
+    items = dict(zip(instances.ids, instances.items))
+    have: dict[str, Solution] = {}
+    for s in open_appended_solutions(part, instances.dim, run):
+        if s.id not in items:
+            continue
+        problem = (check_packing(items[s.id], s.positions, s.sizes, support=opts.support) or [None])[0]
+        if problem is None and abs(packing_reward(items[s.id], s.positions, s.sizes) - s.reward) > 1e-9:
+            problem = f"its reward {s.reward} is not the packing's"
+        if problem is not None:
+            raise InstanceFileError(f"{part}: solution {s.id!r} does not fit that instance ({problem}): remove the file")
+        have[s.id] = s
+    kept = len(have)
+    if kept and progress:
+        print(f"{os.path.basename(path)}: resuming, {kept} of {len(instances)} instances already solved", file=sys.stderr)
+    todo = [k for k, iid in enumerate(instances.ids) if iid not in have]
+    if todo:
+        rest = InstanceSet(instances.dim, [instances.items[k] for k in todo], [instances.ids[k] for k in todo])
+        for s in solve_instances(rest, method, opts, progress=progress, jobs=jobs, on_solution=partial(append_solution, part)):
+            have[s.id] = s
+    sols = [have[iid] for iid in instances.ids]
+    save_solutions(path, instances.dim, method, sols)
+    os.remove(part)
+    return sols, kept
+
+
 def _cmd_generate(args: argparse.Namespace) -> int:
     if not 1 <= args.n_items <= args.side**args.dim:
         raise CliError(f"--n-items must be in [1, side**dim = {args.side**args.dim}], got {args.n_items}")
@@ -171,13 +240,19 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 def _cmd_solve(args: argparse.Namespace) -> int:
     instances = load_instances(args.instances)
     opts = options_from_args(args)
-    sols = solve_instances(instances, args.method, opts, progress=not args.quiet and len(instances) > 1, jobs=args.jobs)
-    save_solutions(args.out, instances.dim, args.method, sols)
+    part = partial_path(args.out)
+    try:
+        progress = not args.quiet and len(instances) > 1
+        sols, kept = solve_to_file(args.out, instances, args.method, opts, progress=progress, jobs=args.jobs)
+    except KeyboardInterrupt:
+        print(f"sb3-r2 solve: interrupted; solved instances are kept in {part}, the same command resumes", file=sys.stderr)
+        return 130
     rewards = np.array([score(s) for s in sols])
     secs = np.array([s.seconds for s in sols])
     print(
         f"{args.method}: mean reward {rewards.mean():.4f} (± {rewards.std():.4f}), "
-        f"optimal {np.mean(rewards >= 1 - 1e-9):.0%}, {secs.mean():.3f} s per instance; wrote {args.out}"
+        f"optimal {np.mean(rewards >= 1 - 1e-9):.0%}, {secs.mean():.3f} s per instance"
+        f"{f' ({kept} kept from an earlier run)' if kept else ''}; wrote {args.out}"
     )
     return 0
 

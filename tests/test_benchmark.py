@@ -113,7 +113,7 @@ def test_an_interrupted_cell_keeps_its_solved_instances(tmp_path, monkeypatch, c
     monkeypatch.setattr(cli, "_solve_one", interrupted)
     assert main([*argv, "--out", str(out)]) == 130  # jobs 1 here: the patch does not reach worker processes
     partial = out / "solutions" / "2d_10_mcts.partial.jsonl"
-    assert not (out / "solutions" / "2d_10_mcts.json").exists() and len(partial.read_text().splitlines()) == 2
+    assert not (out / "solutions" / "2d_10_mcts.json").exists() and len(partial.read_text().splitlines()) == 3  # header + 2
     with open(partial, "a") as f:
         f.write('{"id": "2d-10')  # a kill in the middle of the next append
     monkeypatch.setattr(cli, "_solve_one", solve_one)

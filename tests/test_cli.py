@@ -106,3 +106,74 @@ def test_first_instance_is_not_timed_with_the_set_up(monkeypatch, instances_file
     sols = cli.solve_instances(load_instances(instances_file), "lego", cli.SolveOptions())
     assert calls[0] == 2 and calls[1:] == [6] * 4  # the two-item warm-up, then the instances
     assert max(s.seconds for s in sols) < 0.25
+
+
+def _interrupt_after(monkeypatch, k: int) -> list[str]:
+    """Make ``_solve_one`` raise KeyboardInterrupt (a Ctrl-C) once ``k`` instances are solved."""
+    from sb3_r2 import cli
+
+    solve_one, calls = cli._solve_one, []
+
+    def interrupted(method, dim, opts, iid, items):
+        if len(calls) == k:
+            raise KeyboardInterrupt
+        calls.append(iid)
+        return solve_one(method, dim, opts, iid, items)
+
+    monkeypatch.setattr(cli, "_solve_one", interrupted)
+    return calls
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_an_interrupted_solve_resumes(tmp_path, instances_file, monkeypatch, capsys, jobs):
+    """Ctrl-C keeps the solved instances; the same command solves only the others and writes the packings of an
+    uninterrupted run (mcts is seeded per instance), then removes the partial file."""
+    from sb3_r2 import cli
+
+    argv = ["solve", "--method", "mcts", "--simulations", "6", "--instances", str(instances_file)]
+    assert main([*argv, "--out", str(tmp_path / "whole.json"), "--quiet"]) == 0
+    whole = load_solutions(tmp_path / "whole.json")[2]
+    out, partial = tmp_path / "r.json", tmp_path / "r.partial.jsonl"
+    with monkeypatch.context() as m:
+        calls = _interrupt_after(m, 2)
+        assert main([*argv, "--out", str(out)]) == 130  # jobs 1 here: the patch does not reach worker processes
+    assert "kept in" in capsys.readouterr().err and not out.exists()
+    assert len(partial.read_text().splitlines()) == 3  # the header and two solutions
+    solved, real = [], cli.solve_instances
+
+    def spy(inst, *a, **k):
+        solved.extend(inst.ids)
+        return real(inst, *a, **k)
+
+    monkeypatch.setattr(cli, "solve_instances", spy)
+    assert main([*argv, "--out", str(out), "--jobs", str(jobs)]) == 0
+    captured = capsys.readouterr()
+    assert "resuming, 2 of 4 instances already solved" in captured.err and "(2 kept from an earlier run)" in captured.out
+    assert calls == [s.id for s in whole[:2]] and solved == [s.id for s in whole[2:]] and not partial.exists()
+    resumed = load_solutions(out)[2]
+    assert [s.id for s in resumed] == [s.id for s in whole]
+    for a, b in zip(resumed, whole):
+        assert np.array_equal(a.positions, b.positions) and np.array_equal(a.sizes, b.sizes) and a.reward == b.reward
+
+
+def test_resume_refuses_other_settings_and_other_instances(tmp_path, instances_file, monkeypatch, capsys):
+    """A partial file is resumed only by the run that wrote it: other options, or a packing that does not fit
+    the instance of that id (another instances file), are one-line errors that leave the file as it is."""
+    argv = ["solve", "--method", "mcts", "--simulations", "6", "--out", str(tmp_path / "r.json")]
+    with monkeypatch.context() as m:
+        _interrupt_after(m, 2)
+        assert main([*argv, "--instances", str(instances_file)]) == 130
+    partial = tmp_path / "r.partial.jsonl"
+    before = partial.read_text()
+    capsys.readouterr()
+    assert main([*argv, "--instances", str(instances_file), "--seed", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "another run (options.seed 0 there, 1 here)" in err
+    other = tmp_path / "other.json"  # the same ids, other items
+    gen = ["generate", "--dim", "2", "--n-items", "6", "--count", "4", "--seed", "3", "--side", "9"]
+    assert main([*gen, "--out", str(other)]) == 0
+    assert load_instances(other).ids == load_instances(instances_file).ids
+    capsys.readouterr()
+    assert main([*argv, "--instances", str(other)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "does not fit that instance" in err and partial.read_text() == before

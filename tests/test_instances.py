@@ -21,7 +21,7 @@ from sb3_r2.envs import (
     save_instances,
     save_solutions,
 )
-from sb3_r2.envs.instances import append_solution, load_appended_solutions
+from sb3_r2.envs.instances import PARTIAL_FORMAT, append_solution, load_appended_solutions, open_appended_solutions
 
 
 @settings(max_examples=60, deadline=None)
@@ -122,6 +122,29 @@ def test_appended_solutions_missing_file_and_bad_middle_line(tmp_path):
     path.write_text("\n".join([lines[0], "{oops", lines[1], ""]))
     with pytest.raises(InstanceFileError, match="line 2: is not JSON"):
         load_appended_solutions(path, 2)
+
+
+def test_open_appended_solutions_names_its_run(tmp_path):
+    """The header is written once, survives a kill while it is written, is skipped by the reader, and a run
+    with other settings is refused with what differs."""
+    path = tmp_path / "run.partial.jsonl"
+    run = {"method": "mcts", "dim": 2, "options": {"seed": 0, "simulations": (300,)}}
+    assert open_appended_solutions(path, 2, run) == []
+    header = path.read_text()
+    assert json.loads(header) == {"format": PARTIAL_FORMAT, "run": {**run, "options": {"seed": 0, "simulations": [300]}}}
+    path.write_text(header[:-7])  # killed while writing the header: nothing to keep, a fresh header
+    assert open_appended_solutions(path, 2, run) == [] and path.read_text() == header
+    sols = _sols(3)
+    for s in sols:
+        append_solution(path, s)
+    assert [s.id for s in open_appended_solutions(path, 2, run)] == [s.id for s in sols] and path.read_text().count("\n") == 4
+    assert [s.id for s in load_appended_solutions(path, 2)] == [s.id for s in sols]
+    other = {**run, "options": {"seed": 1, "simulations": [300]}}
+    with pytest.raises(InstanceFileError, match=r"another run \(options.seed 0 there, 1 here\)"):
+        open_appended_solutions(path, 2, other)
+    legacy = tmp_path / "legacy.partial.jsonl"  # written before headers: trusted, and left without one
+    append_solution(legacy, sols[0])
+    assert [s.id for s in open_appended_solutions(legacy, 2, other)] == ["s0"] and legacy.read_text().count("\n") == 1
 
 
 def _write(tmp_path, obj) -> str:
