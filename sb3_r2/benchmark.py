@@ -23,8 +23,8 @@ A method that found no feasible packing in time (CP-SAT with ``extra["feasible"]
 the paper. ``--time-limit match-r2`` gives the time-limited methods (CP-SAT, rectpack, ep-cpsat, r2-cpsat)
 the mean time per instance R2 used on the same cell, so they compare at equal wall-clock time.
 
-The full default run is long on a small machine: about 8 to 9 hours of solving with ``--jobs 2`` on this
-repository's 2-core machine (3D-50 alone about 4 h, mostly CP-SAT at R2's time and plain MCTS with its
+The full default run is long on a small machine: about 8 hours of solving with ``--jobs 2`` on this
+repository's 2-core machine (measured; 3D-50 alone 3.4 h, mostly CP-SAT at R2's time and plain MCTS with its
 random roll-outs), plus 6 x 20 minutes of training; see docs/results.md for the measured cells.
 ``--jobs J`` solves a cell's instances in ``J`` processes (CP-SAT's cells in at most ``cores // workers``,
 so ``--jobs 2`` on 2 cores runs CP-SAT one instance at a time with both cores); ``--methods``, ``--sizes``
