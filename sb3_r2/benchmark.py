@@ -164,8 +164,8 @@ def run_benchmark(
                             limit = float(time_limit)
                         cell_opts = replace(cell_opts, time_limit=max(float(limit), 0.1))
                     t0 = time.perf_counter()
-                    cell = cell_jobs(method, jobs, opts)
-                    sols = solve_to_file(path, inst, method, cell_opts, progress=progress, jobs=cell)[0]
+                    n_jobs = cell_jobs(method, jobs, opts)
+                    sols = solve_to_file(path, inst, method, cell_opts, progress=progress, jobs=n_jobs)[0]
                     if progress:
                         print(f"{dim}D-{n} {method}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
                 if method == "r2":

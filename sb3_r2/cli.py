@@ -205,11 +205,11 @@ def solve_to_file(
     for s in open_appended_solutions(part, instances.dim, run):
         if s.id not in items:
             continue
-        problem = (check_packing(items[s.id], s.positions, s.sizes, support=opts.support) or [None])[0]
-        if problem is None and abs(packing_reward(items[s.id], s.positions, s.sizes) - s.reward) > 1e-9:
-            problem = f"its reward {s.reward} is not the packing's"
-        if problem is not None:
-            raise InstanceFileError(f"{part}: solution {s.id!r} does not fit that instance ({problem}): remove the file")
+        errors = check_packing(items[s.id], s.positions, s.sizes, support=opts.support)
+        if not errors and abs(packing_reward(items[s.id], s.positions, s.sizes) - s.reward) > 1e-9:
+            errors = [f"its reward {s.reward} is not the packing's"]
+        if errors:
+            raise InstanceFileError(f"{part}: solution {s.id!r} does not fit that instance ({errors[0]}): remove the file")
         have[s.id] = s
     kept = len(have)
     if kept and progress:
