@@ -133,7 +133,7 @@ def test_save_load_round_trip(tmp_path):
     model.learn(32)
     obs = [gym.make("sb3_r2:BinPack2D-v0", n_items=4).reset(seed=s)[0] for s in range(5)]
     model.save(tmp_path / "m.zip")
-    model.save_replay_buffer(tmp_path / "d.pkl")
+    model.save_replay_buffer(tmp_path / "d.npz")
     loaded = R2Zero.load(tmp_path / "m.zip", env=gym.make("sb3_r2:BinPack2D-v0", n_items=4), device="cpu")
     for o in obs:
         assert model.predict(o)[0] == loaded.predict(o)[0]
@@ -149,7 +149,7 @@ def test_save_load_round_trip(tmp_path):
     assert s1.keys() == s2.keys() and all(th.equal(s1[k]["exp_avg"], s2[k]["exp_avg"]) for k in s1)
     assert loaded.n_simulations == 4 and loaded.percentile == 75.0
     assert len(loaded.replay_buffer) == 0
-    loaded.load_replay_buffer(tmp_path / "d.pkl")
+    loaded.load_replay_buffer(tmp_path / "d.npz")
     assert len(loaded.replay_buffer) == len(model.replay_buffer) == 32
     loaded.learn(16, reset_num_timesteps=False)
     assert loaded.num_timesteps == 48

@@ -100,7 +100,7 @@ def test_train_for_size_resumes_after_interruption(tiny_model, tmp_path, monkeyp
         train_for_size(target, **kwargs)
     rec = read_record(target)
     assert not target.exists() and rec is not None and not rec["done"]
-    assert (tmp_path / "models" / "3d_5.partial.zip").exists() and (tmp_path / "models" / "3d_5.partial.replay.pkl").exists()
+    assert (tmp_path / "models" / "3d_5.partial.zip").exists() and (tmp_path / "models" / "3d_5.partial.replay.npz").exists()
     assert rec["moves"] > 0 and 0 < rec["spent_s"] < 600
     monkeypatch.undo()
 

@@ -29,6 +29,7 @@ class SolveOptions:
     :param starts: number of starts of multi-start heuristics (``ep``).
     :param beam: beam width (``ep``).
     :param support: enforce centre-of-gravity support.
+    :param trust_pickle: let a ``model`` file that needs unpickling load (unpickling can run code).
     :param extra: method-specific options.
     """
 
@@ -40,6 +41,7 @@ class SolveOptions:
     starts: int = 1
     beam: int = 1
     support: bool = True
+    trust_pickle: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
 
 

@@ -235,6 +235,6 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     ``supervised{dim}d_10.zip``; ``opts.model`` overrides); reads ``model`` and ``support``."""
     from sb3_r2.r2zero.solve import load_model
 
-    model = load_model(str(default_model_path(dim)) if opts.model is None else opts.model, dim)
+    model = load_model(str(default_model_path(dim)) if opts.model is None else opts.model, dim, trust_pickle=opts.trust_pickle)
     pos, size, _ = greedy_packing(model, items, dim, support=opts.support)
     return SolveResult(pos, size)

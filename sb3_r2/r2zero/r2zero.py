@@ -11,19 +11,32 @@ stores ``(s, pi, z)`` for every move in the replay ``D`` (the last ``replay_game
 from __future__ import annotations
 
 import io
+import json
+import os
 import pathlib
+import pickle
 import sys
 import time
+import warnings
+import zipfile
+import zlib
 from collections import deque
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from typing import IO, Any, TypeVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
+from stable_baselines3.common.save_util import (
+    is_json_serializable,
+    json_to_data,
+    load_from_pkl,
+    load_from_zip_file,
+    recursive_getattr,
+    save_to_zip_file,
+)
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -31,6 +44,15 @@ from torch.nn import functional as F
 
 from sb3_r2.common.mcts import BatchedMCTS, as_simulator, ranked_values, visit_policy
 from sb3_r2.common.ranked_reward import RankedRewardBuffer
+from sb3_r2.common.serialization import (
+    FORMAT_KEY,
+    FORMAT_VERSION,
+    atomic_write,
+    encode_kwargs,
+    read_model_zip,
+    safe_custom_objects,
+    space_to_spec,
+)
 from sb3_r2.r2zero.policies import SetPolicy, compatible_observation_space
 
 __all__ = ["GameReplay", "R2Zero"]
@@ -42,6 +64,21 @@ def _trim(mask: np.ndarray) -> int:
     """Number of slots up to the last valid one (at least 1)."""
     idx = np.flatnonzero(mask)
     return int(idx[-1]) + 1 if len(idx) else 1
+
+
+#: Version of the replay file written by :meth:`GameReplay.save`.
+REPLAY_FORMAT = 1
+#: Arrays of a replay file and their dtype kinds.
+_REPLAY_DTYPES = {
+    "format": "i",
+    "max_games": "i",
+    "game_moves": "i",
+    "z": "f",
+    "move_candidates": "i",
+    "actions": "f",
+    "masks": "b",
+    "pis": "f",
+}
 
 
 class GameReplay:
@@ -75,6 +112,108 @@ class GameReplay:
     def flat(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
         """All stored samples ``(actions, mask, pi, z)``, oldest first."""
         return [(a, m, p, g[3]) for g in self.games for a, m, p in zip(g[0], g[1], g[2])]
+
+    def save(self, file: str | os.PathLike | IO[bytes]) -> None:
+        """Write ``D`` as an ``.npz`` of plain arrays (no pickle): the moves' ragged arrays concatenated,
+        with the moves per game, the candidates per move and each game's ``z``. A path is written atomically."""
+        moves = [len(g[0]) for g in self.games]
+        m = [len(mk) for g in self.games for mk in g[1]]
+        feats = [a for g in self.games for a in g[0]]
+        f = feats[0].shape[1] if feats else 0
+        arrays = {
+            "format": np.array(REPLAY_FORMAT, np.int64),
+            "max_games": np.array(self.max_games, np.int64),
+            "game_moves": np.array(moves, np.int64),
+            "z": np.array([g[3] for g in self.games], np.float64),
+            "move_candidates": np.array(m, np.int64),
+            "actions": np.concatenate(feats).astype(np.float32, copy=False) if feats else np.zeros((0, f), np.float32),
+            "masks": np.concatenate([mk for g in self.games for mk in g[1]]).astype(bool, copy=False)
+            if m
+            else np.zeros(0, bool),
+            "pis": np.concatenate([p for g in self.games for p in g[2]]).astype(np.float32, copy=False)
+            if m
+            else np.zeros(0, np.float32),
+        }
+        if isinstance(file, (str, os.PathLike)):
+            atomic_write(file, lambda fh: np.savez(fh, **arrays))
+        else:
+            np.savez(file, **arrays)
+
+    @classmethod
+    def load(cls, file: str | os.PathLike | IO[bytes]) -> GameReplay:
+        """Read a file written by :meth:`save` with ``allow_pickle=False``, checking every array.
+
+        :raises FileNotFoundError: no such file.
+        :raises ValueError: not such a file (e.g. a pickle written by an older version), or inconsistent arrays.
+        """
+        src = os.fspath(file) if isinstance(file, (str, os.PathLike)) else "<stream>"
+        if isinstance(file, (str, os.PathLike)) and not os.path.isfile(file):
+            if not os.path.exists(file):
+                raise FileNotFoundError(f"replay file {src} not found")
+            raise ValueError(f"{src} is not a file")
+        try:
+            with np.load(file, allow_pickle=False) as npz:
+                if not isinstance(npz, np.lib.npyio.NpzFile):
+                    raise ValueError("an .npy array, not an .npz archive")
+                missing = sorted(set(_REPLAY_DTYPES) - set(npz.files))
+                if missing:
+                    raise ValueError(f"missing arrays {missing}")
+                arr = {k: npz[k] for k in _REPLAY_DTYPES}
+        except FileNotFoundError:
+            raise
+        except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
+            raise ValueError(f"{src} is not an R2Zero replay file (.npz written by save_replay_buffer): {e}") from None
+        try:
+            return cls._from_arrays(arr)
+        except ValueError as e:
+            raise ValueError(f"{src}: bad replay file: {e}") from None
+
+    @classmethod
+    def _from_arrays(cls, arr: dict[str, np.ndarray]) -> GameReplay:
+        for k, kind in _REPLAY_DTYPES.items():
+            if arr[k].dtype.kind != kind:
+                raise ValueError(f"{k!r} has dtype {arr[k].dtype}")
+        shapes = {
+            "format": 0,
+            "max_games": 0,
+            "game_moves": 1,
+            "z": 1,
+            "move_candidates": 1,
+            "actions": 2,
+            "masks": 1,
+            "pis": 1,
+        }
+        for k, nd in shapes.items():
+            if arr[k].ndim != nd:
+                raise ValueError(f"{k!r} has {arr[k].ndim} dimensions, not {nd}")
+        if int(arr["format"]) != REPLAY_FORMAT:
+            raise ValueError(f"replay format {int(arr['format'])}, this version reads {REPLAY_FORMAT}")
+        max_games, moves, m, z = int(arr["max_games"]), arr["game_moves"], arr["move_candidates"], arr["z"]
+        if max_games < 1 or len(moves) > max_games:
+            raise ValueError(f"{len(moves)} games for max_games={max_games}")
+        if len(z) != len(moves) or not np.all(np.isfinite(z)):
+            raise ValueError("'z' must hold one finite value per game")
+        if np.any(moves < 1) or np.any(m < 1):
+            raise ValueError("every game needs a move and every move a candidate")
+        if int(moves.sum()) != len(m):
+            raise ValueError(f"{int(moves.sum())} moves in the games, {len(m)} in 'move_candidates'")
+        n = int(m.sum())
+        if not len(arr["actions"]) == len(arr["masks"]) == len(arr["pis"]) == n:
+            raise ValueError(
+                f"{n} candidates in 'move_candidates', arrays of {len(arr['actions'])}, {len(arr['masks'])}, {len(arr['pis'])}"
+            )
+        if not (np.all(np.isfinite(arr["actions"])) and np.all(np.isfinite(arr["pis"]))):
+            raise ValueError("'actions' and 'pis' must be finite")
+        buf = cls(max_games)
+        cuts = np.cumsum(m)[:-1]
+        actions = np.split(arr["actions"].astype(np.float32, copy=False), cuts)
+        masks = np.split(arr["masks"], cuts)
+        pis = np.split(arr["pis"].astype(np.float32, copy=False), cuts)
+        lo = 0
+        for n_moves, zz in zip(moves.tolist(), z.tolist()):
+            buf.add_game(actions[lo : lo + n_moves], masks[lo : lo + n_moves], pis[lo : lo + n_moves], zz)
+            lo += n_moves
+        return buf
 
     @staticmethod
     def collate(samples: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, float]]) -> tuple[np.ndarray, ...]:
@@ -233,10 +372,39 @@ class R2Zero(BaseAlgorithm):
         self._sim: Any = None
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "reward_buffer", "_search", "_sim", "_rng"]
+        # the schedule is rebuilt from learning_rate by _setup_model, the last observation is reset before any
+        # rollout, and the episode statistics are written as plain JSON: none of them needs pickling
+        stale = [
+            "lr_schedule",
+            "_last_obs",
+            "_last_episode_starts",
+            "_last_original_obs",
+            "ep_info_buffer",
+            "ep_success_buffer",
+        ]
+        return [*super()._excluded_save_params(), "reward_buffer", "_search", "_sim", "_rng", FORMAT_KEY, *stale]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []
+
+    def _plain_description(self) -> dict[str, Any]:
+        """What the safe loader needs to rebuild every value SB3 pickles, as plain JSON."""
+        desc: dict[str, Any] = {"format": FORMAT_VERSION}
+        for key in ("observation_space", "action_space"):
+            spec = space_to_spec(getattr(self, key))
+            if spec is not None:
+                desc[key] = spec
+        alias = next((name for name, c in self.policy_aliases.items() if c is self.policy_class), None)
+        if alias is not None:
+            desc["policy"] = alias
+        ok, kwargs = encode_kwargs(self.policy_kwargs)
+        if ok:
+            desc["policy_kwargs"] = kwargs
+        for key in ("ep_info_buffer", "ep_success_buffer"):
+            buf = getattr(self, key, None)
+            if buf is not None and is_json_serializable(list(buf)):
+                desc[key] = list(buf)
+        return desc
 
     def save(
         self,
@@ -244,9 +412,63 @@ class R2Zero(BaseAlgorithm):
         exclude: Sequence[str] | None = None,
         include: Sequence[str] | None = None,
     ) -> None:
-        """Save policy, optimiser, settings and the ranked-reward buffer (not ``D``: :meth:`save_replay_buffer`)."""
-        self._reward_buffer_state = self.reward_buffer.get_state()
-        super().save(path, exclude=exclude, include=include)
+        """Save policy, optimiser, settings and the ranked-reward buffer (not ``D``: :meth:`save_replay_buffer`).
+
+        The file is an SB3 zip, and it also describes in plain JSON every value SB3 pickles, so that
+        :meth:`load` reads it without unpickling anything. A path is written atomically (a temporary file
+        in the same folder, then ``os.replace``): an interrupted save leaves the previous file whole. As in
+        SB3, a path without a suffix gets ``.zip``.
+        """
+        self._reward_buffer_state = _json_ready(self.reward_buffer.get_state())
+        data = self.__dict__.copy()
+        excluded = set(exclude or []).union(self._excluded_save_params())
+        if include is not None:
+            excluded = excluded.difference(include)
+        state_dicts, torch_variables = self._get_torch_save_params()
+        excluded.update(name.split(".")[0] for name in state_dicts + torch_variables)
+        for name in excluded:
+            data.pop(name, None)
+        if "action_space" in data and isinstance(self.action_space, spaces.Discrete):
+            # the env's masked Discrete holds a bound method of the env: SB3 would pickle the whole env
+            data["action_space"] = spaces.Discrete(int(self.action_space.n), start=int(self.action_space.start))
+        data[FORMAT_KEY] = self._plain_description()
+        rebuilt = {"observation_space", "action_space", "policy_class", "policy_kwargs"}
+        pickled = [k for k, v in data.items() if not is_json_serializable(v) and k not in rebuilt]
+        if pickled:
+            warnings.warn(
+                f"R2Zero.save: {', '.join(map(repr, pickled))} cannot be written as JSON and is pickled; "
+                "loading this file will need trust_pickle=True (or custom_objects)",
+                stacklevel=2,
+            )
+        pytorch_variables = {name: recursive_getattr(self, name) for name in torch_variables}
+        params = self.get_parameters()
+
+        def write(f: Any) -> None:
+            save_to_zip_file(f, data=data, params=params, pytorch_variables=pytorch_variables)
+
+        if isinstance(path, (str, os.PathLike)):
+            target = pathlib.Path(path)
+            if target.suffix == "":
+                target = target.with_suffix(".zip")
+            target.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(target, write)
+        else:
+            write(path)
+
+    @classmethod
+    def _read_safely(
+        cls,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        custom_objects: dict[str, Any] | None,
+        trust_pickle: bool,
+    ) -> tuple[bytes, dict[str, Any], dict[str, Any]]:
+        """The file's bytes, its ``data`` as plain JSON and ``custom_objects`` that leave SB3 nothing to unpickle."""
+        blob, raw = read_model_zip(path)
+        src = os.fspath(path) if isinstance(path, (str, os.PathLike)) else "<stream>"
+        objs = safe_custom_objects(
+            raw, src, policy_aliases=cls.policy_aliases, custom_objects=custom_objects, trust_pickle=trust_pickle
+        )
+        return blob, raw, objs
 
     @classmethod
     def load(  # type: ignore[override]
@@ -255,19 +477,46 @@ class R2Zero(BaseAlgorithm):
         env: GymEnv | None = None,
         device: th.device | str = "auto",
         custom_objects: dict[str, Any] | None = None,
+        *,
+        trust_pickle: bool = False,
         **kwargs: Any,
     ) -> SelfR2Zero:
-        """SB3's ``load``; an ``env`` whose observation differs only in keys the set network does not read
-        (anything but ``"actions"``/``"action_mask"``) is accepted, and its space replaces the saved one."""
-        if env is not None and isinstance(env.observation_space, spaces.Dict) and "actions" in env.observation_space.spaces:
-            from stable_baselines3.common.save_util import load_from_zip_file
+        """SB3's ``load``, without unpickling anything from the file.
 
-            data, _, _ = load_from_zip_file(path, device="cpu", load_data=True)
-            if data and compatible_observation_space(data["observation_space"], env.observation_space):
-                custom_objects = {"observation_space": env.observation_space, **(custom_objects or {})}
-            if isinstance(path, io.BufferedIOBase):
-                path.seek(0)
-        return super().load(path, env=env, device=device, custom_objects=custom_objects, **kwargs)
+        Every value SB3 would unpickle is rebuilt from the plain description :meth:`save` writes, and the
+        network tensors are read with ``torch.load(weights_only=True)``. A file that could only be read by
+        unpickling (a key that cannot be rebuilt, a file saved by an older version, a callable schedule) is
+        refused with a :class:`~sb3_r2.common.serialization.UnsafeFileError`, unless ``trust_pickle`` or that
+        key is in ``custom_objects``.
+
+        An ``env`` whose observation differs only in keys the set network does not read (anything but
+        ``"actions"``/``"action_mask"``) is accepted, and its space replaces the saved one.
+
+        :param trust_pickle: let SB3 unpickle what cannot be rebuilt; only for a file you trust, since
+            unpickling can run any code.
+        :raises FileNotFoundError: no such file.
+        :raises ValueError: not a saved model (no ``data`` or weights), or unpickling would be needed.
+        """
+        blob, raw, objs = cls._read_safely(path, custom_objects, trust_pickle)
+        if env is not None and isinstance(env.observation_space, spaces.Dict) and "actions" in env.observation_space.spaces:
+            saved = objs.get("observation_space")
+            if saved is None and trust_pickle:  # an old file: its space exists only pickled
+                saved = json_to_data(json.dumps({"observation_space": raw["observation_space"]}))["observation_space"]
+            if saved is not None and compatible_observation_space(saved, env.observation_space):
+                objs = {**objs, "observation_space": env.observation_space, **(custom_objects or {})}
+        try:
+            model = super().load(io.BytesIO(blob), env=env, device=device, custom_objects=objs, **kwargs)
+        except pickle.UnpicklingError as e:  # a .pth that torch's weights_only reader refused
+            src = os.fspath(path) if isinstance(path, (str, os.PathLike)) else "<stream>"
+            raise ValueError(f"{src}: its tensors are not plain weights ({str(e).splitlines()[0]})") from None
+        desc = model.__dict__.pop(FORMAT_KEY, None)
+        if isinstance(desc, dict):
+            window = model._stats_window_size
+            if isinstance(desc.get("ep_info_buffer"), list):
+                model.ep_info_buffer = deque(desc["ep_info_buffer"], maxlen=window)
+            if isinstance(desc.get("ep_success_buffer"), list):
+                model.ep_success_buffer = deque(desc["ep_success_buffer"], maxlen=window)
+        return model
 
     @classmethod
     def warm_start(
@@ -276,6 +525,7 @@ class R2Zero(BaseAlgorithm):
         env: GymEnv,
         *,
         device: th.device | str = "auto",
+        trust_pickle: bool = False,
         **kwargs: Any,
     ) -> SelfR2Zero:
         """A new model for ``env`` that starts from the network of a model saved for another instance size.
@@ -286,21 +536,29 @@ class R2Zero(BaseAlgorithm):
         unless ``kwargs`` override them; the ranked-reward buffer, the replay ``D`` and the counters start
         empty, because returns at another size rank differently.
 
-        :param path: a file written by :meth:`save`.
+        :param path: a file written by :meth:`save`; read as :meth:`load` reads it (nothing unpickled).
         :param env: the env to train on; its candidate features must match the saved model's
             (same dimension).
         :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``.
+        :param trust_pickle: as in :meth:`load`.
         :param kwargs: constructor arguments that replace the saved settings (``seed``, ``n_simulations``...).
-        :raises ValueError: the env's candidates have other features than the saved model's.
+        :raises ValueError: the env's candidates have other features than the saved model's, or the file
+            needs unpickling.
         """
         import inspect
 
-        from stable_baselines3.common.save_util import load_from_zip_file
-
-        data, params, _ = load_from_zip_file(path, device="cpu")
-        if data is None or params is None or "policy" not in params:
+        blob, _, objs = cls._read_safely(path, None, trust_pickle)
+        try:
+            data, params, _ = load_from_zip_file(io.BytesIO(blob), device="cpu", custom_objects=objs)
+        except pickle.UnpicklingError as e:
+            raise ValueError(f"{path}: its tensors are not plain weights ({str(e).splitlines()[0]})") from None
+        if data is None or params is None or "policy" not in params or "observation_space" not in data:
             raise ValueError(f"{path} is not a saved R2Zero model")
-        saved_f = data["observation_space"]["actions"].shape[1]
+        saved_obs = data["observation_space"]
+        try:
+            saved_f = saved_obs["actions"].shape[1]
+        except (KeyError, TypeError, IndexError):
+            raise ValueError(f"{path} is not a candidate-set R2Zero model (no 'actions' observation)") from None
         obs_space = env.observation_space
         new_f = obs_space["actions"].shape[1] if isinstance(obs_space, spaces.Dict) and "actions" in obs_space.spaces else None
         if new_f != saved_f:
@@ -318,14 +576,24 @@ class R2Zero(BaseAlgorithm):
         return model
 
     def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
-        """Pickle the replay ``D`` to ``path``."""
-        save_to_pkl(path, self.replay_buffer, self.verbose)
+        """Write the replay ``D`` to ``path`` as an ``.npz`` of plain arrays (atomically; see :meth:`GameReplay.save`).
 
-    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
-        """Restore ``D`` from :meth:`save_replay_buffer`."""
-        buf = load_from_pkl(path, self.verbose)
-        if not isinstance(buf, GameReplay):
-            raise TypeError(f"{path} does not hold an R2Zero replay buffer (got {type(buf).__name__})")
+        The name is kept as given (no suffix is added)."""
+        self.replay_buffer.save(path)
+
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, *, trust_pickle: bool = False) -> None:
+        """Restore ``D`` from :meth:`save_replay_buffer`, read with ``allow_pickle=False``.
+
+        :param trust_pickle: also read a pickled replay written by an older version (unpickling can run
+            code: only for a file you trust).
+        :raises ValueError: not a replay file (a pickle without ``trust_pickle``), or inconsistent arrays.
+        """
+        if trust_pickle and _is_pickle(path):
+            buf = load_from_pkl(path, self.verbose)
+            if not isinstance(buf, GameReplay):
+                raise TypeError(f"{path} does not hold an R2Zero replay buffer (got {type(buf).__name__})")
+        else:
+            buf = GameReplay.load(path)
         self.replay_buffer = buf
 
     # ------------------------------------------------------------------ search plumbing
@@ -657,6 +925,29 @@ def run_search_games(
             search.set_roots(fresh, [cur[i] for i in fresh], [rets[i] for i in fresh])
         active = still
     return [{"reward": rets[i], "actions": acts[i], "info": infos[i], "state": cur[i]} for i in range(n)]
+
+
+def _json_ready(value: Any) -> Any:
+    """``value`` with numpy arrays and scalars turned into lists and Python numbers (for JSON)."""
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()
+    return value
+
+
+def _is_pickle(path: Any) -> bool:
+    """Whether a file starts like a pickle (protocol 2+) rather than an ``.npz`` (zip) archive."""
+    if isinstance(path, (str, os.PathLike)):
+        with open(path, "rb") as f:
+            head = f.read(2)
+    else:
+        pos = path.tell()
+        head = path.read(2)
+        path.seek(pos)
+    return head[:1] == b"\x80"
 
 
 def _int_at_least(value: Any, low: int, name: str) -> int:

@@ -50,7 +50,7 @@ class _Checkpoint(BaseCallback):
 def _paths(target: Path) -> tuple[Path, Path, Path]:
     """The checkpoint (model, replay ``D``) and the record of the model to be written at ``target``."""
     stem = target.with_suffix("")
-    return Path(f"{stem}.partial.zip"), Path(f"{stem}.partial.replay.pkl"), Path(f"{stem}.json")
+    return Path(f"{stem}.partial.zip"), Path(f"{stem}.partial.replay.npz"), Path(f"{stem}.json")
 
 
 def _write_record(model: Any, meta: Path, record: TrainingRecord, spent: float) -> TrainingRecord:
@@ -60,12 +60,11 @@ def _write_record(model: Any, meta: Path, record: TrainingRecord, spent: float) 
 
 
 def write_checkpoint(model: Any, target: Path, record: TrainingRecord, spent: float) -> None:
-    """Write the checkpoint of the run that will produce ``target``, each file replaced whole."""
+    """Write the checkpoint of the run that will produce ``target``, each file replaced whole (the model and
+    the replay ``D`` are saved atomically, and neither is a pickle)."""
     partial, replay, meta = _paths(target)
-    model.save(str(partial) + ".tmp.zip")
-    os.replace(str(partial) + ".tmp.zip", partial)
-    model.save_replay_buffer(str(replay) + ".tmp")
-    os.replace(str(replay) + ".tmp", replay)
+    model.save(partial)
+    model.save_replay_buffer(replay)
     _write_record(model, meta, record, spent)
 
 
@@ -88,6 +87,7 @@ def train_for_size(
     seed: int = 0,
     device: str = "cpu",
     verbose: int = 0,
+    trust_pickle: bool = False,
 ) -> TrainingRecord:
     """Train (or resume, or skip when done) a model for ``dim``-D instances of ``n_items`` items.
 
@@ -102,6 +102,8 @@ def train_for_size(
     :param seed: seed of the run.
     :param device: torch device.
     :param verbose: 1 prints SB3's training log.
+    :param trust_pickle: let ``init`` or the checkpoint load even if it needs unpickling (a file of an older
+        version; unpickling can run code).
     :return: the record: settings, ``spent_s``, ``moves``, ``games``, ``wall_s`` and ``done``.
     """
     import gymnasium as gym
@@ -126,7 +128,7 @@ def train_for_size(
     try:
         spent = 0.0
         if partial.is_file() and record is not None:
-            model = R2Zero.load(partial, env=env, device=device, verbose=verbose)
+            model = R2Zero.load(partial, env=env, device=device, verbose=verbose, trust_pickle=trust_pickle)
             if replay.is_file():
                 model.load_replay_buffer(replay)
             spent = float(record.get("spent_s", 0.0))
@@ -136,7 +138,7 @@ def train_for_size(
             model = (
                 R2Zero("SetPolicy", env, device=device, **settings)
                 if init_s == "none"
-                else R2Zero.warm_start(init_s, env, device=device, **settings)
+                else R2Zero.warm_start(init_s, env, device=device, trust_pickle=trust_pickle, **settings)
             )
             wall = 0.0
         record = {

@@ -46,22 +46,24 @@ def default_model_path(dim: int) -> Path:
 
 
 @functools.lru_cache(maxsize=4)
-def _load(path: str, mtime_ns: int):  # the file's mtime is part of the key: a model re-saved in place is re-read
+def _load(path: str, mtime_ns: int, trust_pickle: bool):  # the mtime is part of the key: a model re-saved in place is re-read
     from sb3_r2.r2zero.r2zero import R2Zero
 
-    return R2Zero.load(path, device="cpu")
+    return R2Zero.load(path, device="cpu", trust_pickle=trust_pickle)
 
 
-def load_model(model: str | None, dim: int):
+def load_model(model: str | None, dim: int, *, trust_pickle: bool = False):
     """The R2Zero model at ``model`` (default: the shipped one for ``dim``), cached per process and file version.
 
+    Nothing in the file is unpickled (:meth:`R2Zero.load <sb3_r2.r2zero.R2Zero.load>`) unless ``trust_pickle``.
+
     :raises FileNotFoundError: missing file.
-    :raises ValueError: a model for another dimension.
+    :raises ValueError: not a saved model, a file that needs unpickling, or a model for another dimension.
     """
     path = default_model_path(dim) if model is None else Path(model)
     if not path.is_file():
         raise FileNotFoundError(f"R2Zero model {path} not found")
-    m = _load(str(path.resolve()), path.stat().st_mtime_ns)
+    m = _load(str(path.resolve()), path.stat().st_mtime_ns, bool(trust_pickle))
     f = m.observation_space["actions"].shape[1]
     if f != 3 * dim + 4:
         raise ValueError(f"model {path} is for {(f - 4) // 3}D instances, not {dim}D")
@@ -81,7 +83,7 @@ def _one_thread() -> Iterator[None]:
 
 def solve_r2(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """MCTS guided by the network, ``opts.simulations`` per move."""
-    model = load_model(opts.model, dim)
+    model = load_model(opts.model, dim, trust_pickle=opts.trust_pickle)
     with _one_thread():
         res = model.solve(np.asarray(items), n_simulations=opts.simulations, support=opts.support)
     return SolveResult(res["positions"], res["sizes"], extra={"simulations": opts.simulations})
@@ -92,7 +94,7 @@ def solve_r2_net(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult
     for the instance size (the model's own ``K`` may be smaller: a 10-item model on 50 items)."""
     from sb3_r2.baselines.supervised import greedy_packing
 
-    model = load_model(opts.model, dim)
+    model = load_model(opts.model, dim, trust_pickle=opts.trust_pickle)
     with _one_thread():
         pos, size, _ = greedy_packing(model, items, dim, support=opts.support)
     return SolveResult(pos, size)
