@@ -103,10 +103,12 @@ def space_to_spec(space: spaces.Space) -> dict[str, Any] | None:
     if isinstance(space, (spaces.Dict, spaces.Tuple)):
         subs = space.spaces.items() if isinstance(space, spaces.Dict) else enumerate(space.spaces)
         specs = {k: space_to_spec(s) for k, s in subs}
-        if any(s is None for s in specs.values()) or not all(isinstance(k, str) for k in specs):
+        if any(s is None for s in specs.values()):
             return None
         if isinstance(space, spaces.Tuple):
             return {"type": "Tuple", "spaces": list(specs.values())}
+        if not all(isinstance(k, str) for k in specs):
+            return None
         return {"type": "Dict", "spaces": specs}
     return None
 

@@ -465,6 +465,9 @@ class R2Zero(BaseAlgorithm):
         """The file's bytes, its ``data`` as plain JSON and ``custom_objects`` that leave SB3 nothing to unpickle."""
         blob, raw = read_model_zip(path)
         src = os.fspath(path) if isinstance(path, (str, os.PathLike)) else "<stream>"
+        missing = [k for k in ("policy_class", "observation_space", "action_space") if k not in raw]
+        if missing:
+            raise ValueError(f"{src} is not a saved R2Zero model: its data has no {missing[0]!r}")
         objs = safe_custom_objects(
             raw, src, policy_aliases=cls.policy_aliases, custom_objects=custom_objects, trust_pickle=trust_pickle
         )
@@ -504,11 +507,13 @@ class R2Zero(BaseAlgorithm):
                 saved = json_to_data(json.dumps({"observation_space": raw["observation_space"]}))["observation_space"]
             if saved is not None and compatible_observation_space(saved, env.observation_space):
                 objs = {**objs, "observation_space": env.observation_space, **(custom_objects or {})}
+        src = os.fspath(path) if isinstance(path, (str, os.PathLike)) else "<stream>"
         try:
             model = super().load(io.BytesIO(blob), env=env, device=device, custom_objects=objs, **kwargs)
         except pickle.UnpicklingError as e:  # a .pth that torch's weights_only reader refused
-            src = os.fspath(path) if isinstance(path, (str, os.PathLike)) else "<stream>"
             raise ValueError(f"{src}: its tensors are not plain weights ({str(e).splitlines()[0]})") from None
+        except (KeyError, TypeError, AttributeError, IndexError) as e:  # a data value of the wrong kind
+            raise ValueError(f"{src} is not a valid R2Zero model ({type(e).__name__}: {str(e).splitlines()[0]})") from None
         desc = model.__dict__.pop(FORMAT_KEY, None)
         if isinstance(desc, dict):
             window = model._stats_window_size
