@@ -491,3 +491,28 @@ def test_an_object_array_in_a_replay_is_not_unpickled(tmp_path, marker):
     with pytest.raises(ValueError, match="not an R2Zero replay file"):
         GameReplay.load(path)
     assert not marker.exists()
+
+
+def _npy(a: np.ndarray) -> bytes:
+    out = io.BytesIO()
+    np.save(out, a)
+    return out.getvalue()
+
+
+@pytest.mark.parametrize(
+    "write",
+    [
+        lambda p: p.write_bytes(_npy(np.zeros(3))),  # an .npy array
+        lambda p: p.write_bytes(b""),
+        lambda p: p.write_bytes(b"PK\x03\x04 truncated"),
+        lambda p: p.write_text("{}"),
+    ],
+)
+def test_a_file_that_is_not_a_replay_is_one_line(tmp_path, write):
+    path = tmp_path / "d.npz"
+    write(path)
+    with pytest.raises(ValueError, match="not an R2Zero replay file") as err:
+        GameReplay.load(path)
+    assert "\n" not in str(err.value)
+    with pytest.raises(FileNotFoundError):
+        GameReplay.load(tmp_path / "missing.npz")

@@ -116,23 +116,19 @@ class GameReplay:
     def save(self, file: str | os.PathLike | IO[bytes]) -> None:
         """Write ``D`` as an ``.npz`` of plain arrays (no pickle): the moves' ragged arrays concatenated,
         with the moves per game, the candidates per move and each game's ``z``. A path is written atomically."""
-        moves = [len(g[0]) for g in self.games]
-        m = [len(mk) for g in self.games for mk in g[1]]
         feats = [a for g in self.games for a in g[0]]
+        masks = [mk for g in self.games for mk in g[1]]
+        pis = [p for g in self.games for p in g[2]]
         f = feats[0].shape[1] if feats else 0
         arrays = {
             "format": np.array(REPLAY_FORMAT, np.int64),
             "max_games": np.array(self.max_games, np.int64),
-            "game_moves": np.array(moves, np.int64),
+            "game_moves": np.array([len(g[0]) for g in self.games], np.int64),
             "z": np.array([g[3] for g in self.games], np.float64),
-            "move_candidates": np.array(m, np.int64),
-            "actions": np.concatenate(feats).astype(np.float32, copy=False) if feats else np.zeros((0, f), np.float32),
-            "masks": np.concatenate([mk for g in self.games for mk in g[1]]).astype(bool, copy=False)
-            if m
-            else np.zeros(0, bool),
-            "pis": np.concatenate([p for g in self.games for p in g[2]]).astype(np.float32, copy=False)
-            if m
-            else np.zeros(0, np.float32),
+            "move_candidates": np.array([len(mk) for mk in masks], np.int64),
+            "actions": np.concatenate(feats, dtype=np.float32) if feats else np.zeros((0, f), np.float32),
+            "masks": np.concatenate(masks, dtype=bool) if masks else np.zeros(0, bool),
+            "pis": np.concatenate(pis, dtype=np.float32) if pis else np.zeros(0, np.float32),
         }
         if isinstance(file, (str, os.PathLike)):
             atomic_write(file, lambda fh: np.savez(fh, **arrays))
@@ -152,9 +148,10 @@ class GameReplay:
                 raise FileNotFoundError(f"replay file {src} not found")
             raise ValueError(f"{src} is not a file")
         try:
-            with np.load(file, allow_pickle=False) as npz:
-                if not isinstance(npz, np.lib.npyio.NpzFile):
-                    raise ValueError("an .npy array, not an .npz archive")
+            npz = np.load(file, allow_pickle=False)
+            if not isinstance(npz, np.lib.npyio.NpzFile):
+                raise ValueError("an .npy array, not an .npz archive")
+            with npz:
                 missing = sorted(set(_REPLAY_DTYPES) - set(npz.files))
                 if missing:
                     raise ValueError(f"missing arrays {missing}")
