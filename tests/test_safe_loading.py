@@ -298,6 +298,39 @@ def test_a_tampered_description_is_one_line(saved, tmp_path, edit, match, marker
     assert "\n" not in str(err.value) and "bad.zip" in str(err.value)
 
 
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers(-(10**20), 10**20) | st.floats() | st.text(max_size=4),
+    lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=4), c, max_size=3),
+    max_leaves=6,
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    key=st.sampled_from(["learning_rate", "n_simulations", "percentile", "_stats_window_size", "policy_kwargs", "seed"])
+    | st.sampled_from(["observation_space", "action_space", "policy", "policy_kwargs", "ep_info_buffer"]).map(
+        lambda k: f"{FORMAT_KEY}.{k}"
+    ),
+    value=_JSON,
+)
+def test_a_corrupt_value_loads_or_is_one_line(saved, key, value):
+    """Any JSON value in a setting or in the plain description: the load succeeds or says why in one line."""
+    data = json.loads(zipfile.ZipFile(saved).read("data"))
+    if key.startswith(FORMAT_KEY):
+        data[FORMAT_KEY][key.split(".")[1]] = value
+    else:
+        data[key] = value
+    out = io.BytesIO()
+    with zipfile.ZipFile(saved) as zin, zipfile.ZipFile(out, "w") as zout:
+        for name in zin.namelist():
+            zout.writestr(name, json.dumps(data) if name == "data" else zin.read(name))
+    out.seek(0)
+    try:
+        R2Zero.load(out, device="cpu")
+    except ValueError as e:
+        assert "\n" not in str(e)
+
+
 def test_unknown_plain_keys_are_fine(saved, tmp_path):
     extra = _rewrite(saved, tmp_path / "extra.zip", edit_data=lambda d: d.update(note={"made by": "a test"}))
     assert R2Zero.load(extra, device="cpu").note == {"made by": "a test"}

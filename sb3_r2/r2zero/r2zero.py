@@ -51,6 +51,7 @@ from sb3_r2.common.serialization import (
     encode_kwargs,
     read_model_zip,
     safe_custom_objects,
+    serialized_keys,
     space_to_spec,
 )
 from sb3_r2.r2zero.policies import SetPolicy, compatible_observation_space
@@ -471,6 +472,30 @@ class R2Zero(BaseAlgorithm):
         return blob, raw, objs
 
     @classmethod
+    def _check_saved_settings(cls, raw: dict[str, Any], objs: dict[str, Any], overrides: dict[str, Any], src: str) -> None:
+        """Run the constructor's checks on the file's settings (SB3's load sets them without any), so that a
+        corrupt or crafted value fails here, in one line, and not somewhere in a later search."""
+        import inspect
+
+        names = set(inspect.signature(cls.__init__).parameters)
+        names -= {"self", "policy", "env", "device", "_init_setup_model", "verbose", "tensorboard_log"}  # no side effects
+        settings: dict[str, Any] = {}
+        for k in names:
+            if k in overrides:
+                settings[k] = overrides[k]
+            elif k in objs:
+                settings[k] = objs[k]
+            elif k in raw and k not in serialized_keys({k: raw[k]}):  # a trusted pickled value is checked after loading
+                settings[k] = raw[k]
+        lr = settings.get("learning_rate", 1.0)
+        if not callable(lr) and (isinstance(lr, bool) or not isinstance(lr, (int, float))):
+            raise ValueError(f"{src}: bad setting learning_rate={lr!r}")
+        try:
+            cls(next(iter(cls.policy_aliases)), None, device="cpu", _init_setup_model=False, **settings)
+        except (ValueError, TypeError) as e:
+            raise ValueError(f"{src}: bad setting: {str(e).splitlines()[0]}") from None
+
+    @classmethod
     def load(  # type: ignore[override]
         cls: type[SelfR2Zero],
         path: str | pathlib.Path | io.BufferedIOBase,
@@ -505,15 +530,23 @@ class R2Zero(BaseAlgorithm):
             if saved is not None and compatible_observation_space(saved, env.observation_space):
                 objs = {**objs, "observation_space": env.observation_space, **(custom_objects or {})}
         src = os.fspath(path) if isinstance(path, (str, os.PathLike)) else "<stream>"
+        cls._check_saved_settings(raw, objs, kwargs, src)
         try:
             model = super().load(io.BytesIO(blob), env=env, device=device, custom_objects=objs, **kwargs)
         except pickle.UnpicklingError as e:  # a .pth that torch's weights_only reader refused
             raise ValueError(f"{src}: its tensors are not plain weights ({str(e).splitlines()[0]})") from None
-        except (KeyError, TypeError, AttributeError, IndexError) as e:  # a data value of the wrong kind
+        except RuntimeError as e:
+            lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+            if not lines or not lines[0].startswith("Error(s) in loading state_dict"):
+                raise
+            raise ValueError(f"{src}: its network does not match its settings ({' '.join(lines[1:2]) or lines[0]})") from None
+        except (KeyError, TypeError, AttributeError, IndexError, AssertionError) as e:  # a data value of the wrong kind
             raise ValueError(f"{src} is not a valid R2Zero model ({type(e).__name__}: {str(e).splitlines()[0]})") from None
         desc = model.__dict__.pop(FORMAT_KEY, None)
+        window = model._stats_window_size
+        if isinstance(window, bool) or not isinstance(window, int) or window < 1:
+            raise ValueError(f"{src}: bad setting _stats_window_size={window!r}")
         if isinstance(desc, dict):
-            window = model._stats_window_size
             if isinstance(desc.get("ep_info_buffer"), list):
                 model.ep_info_buffer = deque(desc["ep_info_buffer"], maxlen=window)
             if isinstance(desc.get("ep_success_buffer"), list):
