@@ -314,7 +314,7 @@ _JSON = st.recursive(
     value=_JSON,
 )
 def test_a_corrupt_value_loads_or_is_one_line(saved, key, value):
-    """Any JSON value in a setting or in the plain description: the load succeeds or says why in one line."""
+    """Any JSON value in a setting or in the plain description: load and warm_start succeed or say why in one line."""
     data = json.loads(zipfile.ZipFile(saved).read("data"))
     if key.startswith(FORMAT_KEY):
         data[FORMAT_KEY][key.split(".")[1]] = value
@@ -324,11 +324,12 @@ def test_a_corrupt_value_loads_or_is_one_line(saved, key, value):
     with zipfile.ZipFile(saved) as zin, zipfile.ZipFile(out, "w") as zout:
         for name in zin.namelist():
             zout.writestr(name, json.dumps(data) if name == "data" else zin.read(name))
-    out.seek(0)
-    try:
-        R2Zero.load(out, device="cpu")
-    except ValueError as e:
-        assert "\n" not in str(e)
+    blob = out.getvalue()
+    for load in (lambda: R2Zero.load(io.BytesIO(blob), device="cpu"), lambda: R2Zero.warm_start(io.BytesIO(blob), _env(6))):
+        try:
+            load()
+        except ValueError as e:
+            assert "\n" not in str(e)
 
 
 def test_unknown_plain_keys_are_fine(saved, tmp_path):

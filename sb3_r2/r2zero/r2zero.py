@@ -487,6 +487,9 @@ class R2Zero(BaseAlgorithm):
                 settings[k] = objs[k]
             elif k in raw and k not in serialized_keys({k: raw[k]}):  # a trusted pickled value is checked after loading
                 settings[k] = raw[k]
+        policy = objs.get("policy_class", raw.get("policy_class"))
+        if not serialized_keys({"p": policy}) and not (isinstance(policy, type) and issubclass(policy, th.nn.Module)):
+            raise ValueError(f"{src}: bad policy_class {str(policy)[:80]!r}")
         lr = settings.get("learning_rate", 1.0)
         if not callable(lr) and (isinstance(lr, bool) or not isinstance(lr, (int, float))):
             raise ValueError(f"{src}: bad setting learning_rate={lr!r}")
@@ -556,7 +559,7 @@ class R2Zero(BaseAlgorithm):
     @classmethod
     def warm_start(
         cls: type[SelfR2Zero],
-        path: str | pathlib.Path,
+        path: str | pathlib.Path | io.BufferedIOBase,
         env: GymEnv,
         *,
         device: th.device | str = "auto",
@@ -582,30 +585,35 @@ class R2Zero(BaseAlgorithm):
         """
         import inspect
 
-        blob, _, objs = cls._read_safely(path, None, trust_pickle)
+        src = os.fspath(path) if isinstance(path, (str, os.PathLike)) else "<stream>"
+        blob, raw, objs = cls._read_safely(path, None, trust_pickle)
+        cls._check_saved_settings(raw, objs, kwargs, src)
         try:
             data, params, _ = load_from_zip_file(io.BytesIO(blob), device="cpu", custom_objects=objs)
         except pickle.UnpicklingError as e:
-            raise ValueError(f"{path}: its tensors are not plain weights ({str(e).splitlines()[0]})") from None
+            raise ValueError(f"{src}: its tensors are not plain weights ({str(e).splitlines()[0]})") from None
         if data is None or params is None or "policy" not in params or "observation_space" not in data:
-            raise ValueError(f"{path} is not a saved R2Zero model")
+            raise ValueError(f"{src} is not a saved R2Zero model")
         saved_obs = data["observation_space"]
         try:
             saved_f = saved_obs["actions"].shape[1]
         except (KeyError, TypeError, IndexError):
-            raise ValueError(f"{path} is not a candidate-set R2Zero model (no 'actions' observation)") from None
+            raise ValueError(f"{src} is not a candidate-set R2Zero model (no 'actions' observation)") from None
         obs_space = env.observation_space
         new_f = obs_space["actions"].shape[1] if isinstance(obs_space, spaces.Dict) and "actions" in obs_space.spaces else None
         if new_f != saved_f:
-            raise ValueError(f"{path} scores candidates with {saved_f} features, the env's have {new_f}")
+            raise ValueError(f"{src} scores candidates with {saved_f} features, the env's have {new_f}")
         keep = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env", "device", "_init_setup_model"}
         settings = {k: data[k] for k in keep if k in data and k not in {"tensorboard_log", "verbose", "seed"}}
         settings.update(kwargs)
-        model = cls(data["policy_class"], env, device=device, **settings)
+        try:
+            model = cls(data["policy_class"], env, device=device, **settings)
+        except TypeError as e:  # e.g. policy_kwargs the policy does not take
+            raise ValueError(f"{src}: bad setting: {str(e).splitlines()[0]}") from None
         try:
             model.policy.load_state_dict(params["policy"])
         except RuntimeError as e:  # other layer sizes: torch lists every mismatch, the first line says enough
-            raise ValueError(f"the network in {path} has another architecture: {str(e).splitlines()[0]}") from None
+            raise ValueError(f"the network in {src} has another architecture: {str(e).splitlines()[0]}") from None
         if "policy.optimizer" in params:
             model.policy.optimizer.load_state_dict(params["policy.optimizer"])
         return model
