@@ -392,6 +392,10 @@ def test_atomic_write_keeps_the_old_file_on_error(tmp_path):
     assert path.read_bytes() == b"old" and len(list(tmp_path.iterdir())) == 1
     atomic_write(path, lambda f: f.write(b"new"))
     assert path.read_bytes() == b"new" and len(list(tmp_path.iterdir())) == 1
+    link = tmp_path / "link"
+    link.symlink_to(path)
+    atomic_write(link, lambda f: f.write(b"through"))
+    assert link.is_symlink() and path.read_bytes() == b"through"
 
 
 @pytest.mark.parametrize(

@@ -349,9 +349,12 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
     """Write a file whole or not at all: ``write(f)`` fills a temporary file in the same folder, which then
     replaces ``path`` (``os.replace``); on any error the temporary file is removed and ``path`` is untouched.
 
-    The file gets the permissions a plain ``open(path, "wb")`` would give (``0o666`` less the umask).
+    The file gets the permissions a plain ``open(path, "wb")`` would give (``0o666`` less the umask), and, as
+    with ``open``, a symbolic link at ``path`` is written through (its target is replaced, not the link).
     """
     path = os.fspath(path)
+    if os.path.islink(path):
+        path = os.path.realpath(path)
     folder = os.path.dirname(path) or "."
     tmp = os.path.join(folder, f".{os.path.basename(path)[:120]}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
