@@ -287,6 +287,7 @@ def test_a_callable_setting_needs_trust(tmp_path):
         (lambda d: d[FORMAT_KEY]["observation_space"].update(type="Evil"), "unknown space type"),
         (lambda d: d[FORMAT_KEY]["observation_space"]["spaces"]["actions"].update(dtype="object"), "unsupported dtype"),
         (lambda d: d[FORMAT_KEY]["policy_kwargs"].update(activation_fn={":class:": "os.system"}), "unknown class"),
+        (lambda d: d[FORMAT_KEY]["observation_space"]["spaces"]["actions"].update(shape=[10**5, 10**5]), "bad Box shape"),
         (lambda d: d.pop("action_space"), "has no 'action_space'"),
         (lambda d: d.update(policy_kwargs=5), "not a valid R2Zero model"),
     ],

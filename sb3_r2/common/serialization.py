@@ -48,6 +48,9 @@ FORMAT_KEY = "_sb3_r2"
 FORMAT_VERSION = 1
 #: A ``data`` entry larger than this is refused before it is decompressed.
 MAX_DATA_BYTES = 64 * 2**20
+#: Most elements of a described ``Box`` (its bounds are built as arrays: a crafted shape must not exhaust memory;
+#: a 3D env with 1,000 items has about 3.1e5).
+MAX_BOX_SIZE = 2**22
 
 #: Pickled SB3 keys whose value does not matter after loading (``_setup_model`` rebuilds the schedule; the
 #: last observation is reset before any rollout; episode statistics come back from the plain description).
@@ -133,7 +136,7 @@ def space_from_spec(spec: Any, depth: int = 0) -> spaces.Space:
     try:
         if kind == "Box":
             shape = tuple(int(s) for s in spec["shape"])
-            if any(s < 0 for s in shape) or int(np.prod(shape, dtype=np.float64)) > 2**28:
+            if any(s < 0 for s in shape) or np.prod(shape, dtype=np.float64) > MAX_BOX_SIZE:
                 raise ValueError(f"bad Box shape {shape}")
             dtype = _dtype(spec["dtype"])
             return spaces.Box(_array(spec["low"], shape, dtype), _array(spec["high"], shape, dtype), shape, dtype)
