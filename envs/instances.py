@@ -10,13 +10,20 @@ Formats (other tools read them, so the shapes are fixed)::
 A run in progress appends its solutions to a JSON-lines file, one line per instance (an entry of the
 ``"solutions"`` list); its first line may name the run that writes it::
 
-    {"format": "sb3-r2/partial-solutions@1", "run": {"method": "cpsat", "dim": 2, "options": {...}}}
+    {"format": "sb3-r2/partial-solutions@1", "run": {"method": "r2", "dim": 2, "options": {...}, "model_sha256": "..."}}
+
+Item sides are positive integers of at most :data:`MAX_ITEM_SIDE`. Every number read is finite and every
+number written is too (``NaN`` and ``Infinity`` are not JSON: other tools could not read the file).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import os
+import reprlib
+import secrets
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,12 +31,14 @@ import numpy as np
 
 __all__ = [
     "INSTANCES_FORMAT",
+    "MAX_ITEM_SIDE",
     "PARTIAL_FORMAT",
     "SOLUTIONS_FORMAT",
     "InstanceFileError",
     "InstanceSet",
     "Solution",
     "append_solution",
+    "check_writable",
     "load_appended_solutions",
     "load_instances",
     "load_solutions",
@@ -38,11 +47,28 @@ __all__ = [
     "save_instances",
     "save_solutions",
     "solution_record",
+    "write_json_atomic",
 ]
 
 INSTANCES_FORMAT = "sb3-r2/instances@1"
 SOLUTIONS_FORMAT = "sb3-r2/solutions@1"
 PARTIAL_FORMAT = "sb3-r2/partial-solutions@1"
+
+#: the largest item side an instance file may hold. Bin extents are sums of sides and costs are products of
+#: extents, so with 10**5 a 3D cost of a thousand items stays far inside int64 and float64's exact integers;
+#: larger sides are more likely a unit mistake than a real instance.
+MAX_ITEM_SIDE = 100_000
+
+# error messages quote what they found, shortened: a malformed file can hold a huge or deeply nested value
+_repr = reprlib.Repr()
+_repr.maxlevel, _repr.maxlist, _repr.maxdict, _repr.maxstring, _repr.maxother, _repr.maxlong = 3, 6, 4, 40, 40, 40
+
+
+def _short(value: Any) -> str:
+    try:
+        return _repr.repr(value)
+    except (RecursionError, ValueError):  # ValueError: an int beyond Python's digit limit for str()
+        return f"<{type(value).__name__}>"
 
 
 class InstanceFileError(ValueError):
@@ -94,7 +120,7 @@ def _fail(path: str | os.PathLike | None, where: str, problem: str) -> InstanceF
 
 
 def parse_items(raw: Any, dim: int, *, path: str | os.PathLike | None = None, where: str = "items") -> np.ndarray:
-    """Validate one item list (a list of ``dim``-long lists of positive integers).
+    """Validate one item list (a list of ``dim``-long lists of integers in ``[1, MAX_ITEM_SIDE]``).
 
     :return: items, shape ``(N, dim)`` int64.
     :raises InstanceFileError: naming ``path`` and ``where``.
@@ -103,12 +129,18 @@ def parse_items(raw: Any, dim: int, *, path: str | os.PathLike | None = None, wh
         raise _fail(path, where, "the item list is empty or not a list")
     for k, it in enumerate(raw):
         if not isinstance(it, (list, tuple, np.ndarray)) or len(it) != dim:
-            raise _fail(path, where, f"item {k} is {it!r}, expected a list of {dim} sizes")
+            raise _fail(path, where, f"item {k} is {_short(it)}, expected a list of {dim} sizes")
         for v in it:
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer, float, np.floating)) or int(v) != v:
-                raise _fail(path, where, f"item {k} has a non-integer size {v!r}")
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer, float, np.floating)):
+                raise _fail(path, where, f"item {k} has a non-integer size {_short(v)}")
+            if isinstance(v, (float, np.floating)) and not math.isfinite(v):  # int() of these raises, not a size
+                raise _fail(path, where, f"item {k} has a non-finite size {_short(v)}")
+            if int(v) != v:
+                raise _fail(path, where, f"item {k} has a non-integer size {_short(v)}")
             if v <= 0:
-                raise _fail(path, where, f"item {k} has a non-positive size {v!r}")
+                raise _fail(path, where, f"item {k} has a non-positive size {_short(v)}")
+            if v > MAX_ITEM_SIDE:
+                raise _fail(path, where, f"item {k} has a size {_short(v)} above the largest allowed, {MAX_ITEM_SIDE}")
     return np.asarray(raw, dtype=np.int64).reshape(-1, dim)
 
 
@@ -118,14 +150,17 @@ def _read_json(path: str | os.PathLike, fmt: str) -> dict[str, Any]:
             data = json.load(f)
     except OSError as e:
         raise _fail(path, "", f"cannot read file ({e.strerror or e})") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+    except RecursionError:
+        raise _fail(path, "", "not valid JSON (nested too deeply)") from None
+    except (ValueError, UnicodeDecodeError) as e:  # ValueError: JSONDecodeError, or an int of too many digits
         raise _fail(path, "", f"not valid JSON ({e})") from None
     if not isinstance(data, dict):
         raise _fail(path, "", "top level must be a JSON object")
     if data.get("format") != fmt:
-        raise _fail(path, "", f"format tag is {data.get('format')!r}, expected {fmt!r}")
-    if data.get("dim") not in (2, 3):
-        raise _fail(path, "", f"dim is {data.get('dim')!r}, expected 2 or 3")
+        raise _fail(path, "", f"format tag is {_short(data.get('format'))}, expected {fmt!r}")
+    dim = data.get("dim")
+    if isinstance(dim, bool) or dim not in (2, 3):
+        raise _fail(path, "", f"dim is {_short(dim)}, expected 2 or 3")
     return data
 
 
@@ -143,8 +178,11 @@ def load_instances(path: str | os.PathLike) -> InstanceSet:
     for k, inst in enumerate(raw):
         if not isinstance(inst, dict):
             raise _fail(path, f"instance {k}", "not a JSON object")
-        iid = str(inst.get("id", f"i{k}"))
-        items.append(parse_items(inst.get("items"), dim, path=path, where=f"instance {iid!r}"))
+        iid = inst.get("id", f"i{k}")
+        if isinstance(iid, bool) or not isinstance(iid, (str, int)):
+            raise _fail(path, f"instance {k}", f"its id is {_short(iid)}, expected a string or an integer")
+        iid = str(iid)
+        items.append(parse_items(inst.get("items"), dim, path=path, where=f"instance {_short(iid)}"))
         ids.append(iid)
     if len(set(ids)) != len(ids):
         raise _fail(path, "", "instance ids are not unique")
@@ -161,15 +199,73 @@ def save_instances(path: str | os.PathLike, instances: InstanceSet) -> None:
     write_json_atomic(path, data)
 
 
-def write_json_atomic(path: str | os.PathLike, data: dict[str, Any], *, indent: int | None = None) -> None:
-    """Write ``data`` as JSON to ``path`` through a temporary file, so a reader never sees half a file."""
-    d = os.path.dirname(os.fspath(path))
+def _temp_path(path: str) -> str:
+    """A fresh name beside ``path`` for a file that is then renamed onto it (a fixed name such as ``path.tmp``
+    could be another file of the user's, and two writers would share it)."""
+    folder, name = os.path.split(path)
+    return os.path.join(folder, f".{name}.{secrets.token_hex(4)}.tmp")
+
+
+def _create_temp(path: str) -> tuple[int, str]:
+    while True:
+        tmp = _temp_path(path)
+        try:  # 0o666 less the umask, as open() would give the file itself
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), tmp
+        except FileExistsError:
+            continue
+
+
+def _write_atomic(path: str | os.PathLike, text: str) -> None:
+    path = os.fspath(path)
+    d = os.path.dirname(path)
     if d:
         os.makedirs(d, exist_ok=True)
-    tmp = f"{os.fspath(path)}.tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(data, f, indent=indent)
-    os.replace(tmp, path)  # never leave a half-written file behind
+    fd, tmp = _create_temp(path)
+    try:
+        with open(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)  # a reader sees the old file or the new one, never half of one
+    except BaseException:  # also Ctrl-C: no temporary file is left behind
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
+def write_json_atomic(path: str | os.PathLike, data: dict[str, Any], *, indent: int | None = None) -> None:
+    """Write ``data`` as JSON to ``path`` through a temporary file in the same folder, so a reader never sees
+    half a file and a failed write leaves the old one.
+
+    :raises ValueError: if ``data`` holds ``NaN`` or an infinity (not JSON).
+    """
+    _write_atomic(path, json.dumps(data, indent=indent, allow_nan=False))
+
+
+def check_writable(path: str | os.PathLike) -> None:
+    """Check, before any work is done, that :func:`write_json_atomic` can write ``path``: it is not a folder, its
+    folder is a folder (created if missing) where a file of that name's length can be created and removed.
+
+    :raises ValueError: one line saying why not.
+    """
+    p = os.fspath(path)
+    if not p:
+        raise ValueError("the output path is empty")
+    if os.path.isdir(p):
+        raise ValueError(f"{p} is a folder, not a file")
+    folder = os.path.dirname(os.path.abspath(p))
+    up = folder
+    while not os.path.lexists(up):
+        up = os.path.dirname(up)
+    if not os.path.isdir(up):
+        raise ValueError(f"cannot write {p}: {up} is not a folder")
+    try:
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = _create_temp(p)  # the longest name written there: the temporary file
+        os.close(fd)
+        os.remove(tmp)
+    except OSError as e:
+        raise ValueError(f"cannot write {p} ({e.strerror or e})") from None
 
 
 def solution_record(s: Solution) -> dict[str, Any]:
@@ -189,7 +285,7 @@ def save_solutions(path: str | os.PathLike, dim: int, solver: str, solutions: li
 
 def _append_line(path: str | os.PathLike, record: dict[str, Any]) -> None:
     with open(path, "a", encoding="utf-8") as f:
-        f.write(json.dumps(record) + "\n")
+        f.write(json.dumps(record, allow_nan=False) + "\n")
         f.flush()
         os.fsync(f.fileno())
 
@@ -198,6 +294,23 @@ def append_solution(path: str | os.PathLike, s: Solution) -> None:
     """Append ``s`` as one JSON line to ``path`` and flush it to disk, so that a run killed at any moment keeps
     every instance finished before (:func:`load_appended_solutions` reads them back)."""
     _append_line(path, solution_record(s))
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a number a solution can hold")
+
+
+def _finite_float(text: str) -> float:
+    v = float(text)
+    if not math.isfinite(v):  # 1e400
+        raise ValueError(f"{text} is out of range")
+    return v
+
+
+def _loads_finite(line: bytes) -> Any:
+    """``json.loads``, refusing ``NaN``, ``Infinity`` and numbers that overflow to them: Python's json reads them,
+    but a kept solution holding one would be written back as a file that is not JSON."""
+    return json.loads(line, parse_constant=_no_constant, parse_float=_finite_float)
 
 
 def _read_appended(path: str | os.PathLike) -> tuple[dict[str, Any] | None, list[tuple[int, Any]]]:
@@ -213,11 +326,12 @@ def _read_appended(path: str | os.PathLike) -> tuple[dict[str, Any] | None, list
         last = k == len(lines) - 1  # no newline after it: its write may have been interrupted
         if line.strip():
             try:
-                rec = json.loads(line)
-            except (json.JSONDecodeError, UnicodeDecodeError):
+                rec = _loads_finite(line)
+            except (ValueError, UnicodeDecodeError, RecursionError) as e:
                 if last:
                     break
-                raise _fail(path, f"line {k + 1}", "is not JSON") from None
+                why = "" if isinstance(e, json.JSONDecodeError) else f" ({_short(str(e)) if str(e) else 'nested too deeply'})"
+                raise _fail(path, f"line {k + 1}", f"is not JSON{why}") from None
             if last:
                 break  # complete but without its newline: solved again rather than trusted
             records.append((k, rec))
@@ -255,13 +369,18 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def open_appended_solutions(path: str | os.PathLike, dim: int, run: dict[str, Any]) -> list[Solution]:
     """Open ``path`` for a run described by ``run`` (what decides its packings, e.g. method and options): the
-    solutions already there, after checking that its header names the same run; a new or empty file gets the
-    header. A file without a header (as written before headers existed) is trusted as it is.
+    solutions already there, after checking that its header names the same run. A new or empty file gets the
+    header, and so does one holding only a header (a run that failed before its first solution keeps nothing a
+    corrected rerun would have to match). A file without a header (as written before headers existed) is trusted
+    as it is.
 
     :raises InstanceFileError: if the file was written by another run, or on a malformed line.
     """
-    run = json.loads(json.dumps(run, default=str))  # as it reads back: tuples become lists
+    run = json.loads(json.dumps(run, default=str, allow_nan=False))  # as it reads back: tuples become lists
     header, records = _read_appended(path)
+    if not records:  # nothing to keep: whatever run wrote the header, this one starts the file afresh
+        _write_atomic(path, json.dumps({"format": PARTIAL_FORMAT, "run": run}, allow_nan=False) + "\n")
+        return []
     if header is not None and header["run"] != run:
         theirs, ours = _flat(header["run"]), _flat(run)
         diff = [
@@ -270,14 +389,12 @@ def open_appended_solutions(path: str | os.PathLike, dim: int, run: dict[str, An
             if theirs.get(key) != ours.get(key)
         ]
         raise _fail(path, "header", f"was written by another run ({'; '.join(diff)}): rerun with its settings or remove it")
-    if header is None and not records:
-        _append_line(path, {"format": PARTIAL_FORMAT, "run": run})
     return [_parse_solution(rec, dim, k, path) for k, rec in records]
 
 
 def _parse_solution(s: Any, dim: int, k: int, path: str | os.PathLike) -> Solution:
     sid = str(s.get("id", f"i{k}")) if isinstance(s, dict) else f"i{k}"
-    where = f"solution {sid!r}"
+    where = f"solution {_short(sid)}"
     if not isinstance(s, dict) or not isinstance(s.get("placements"), list):
         raise _fail(path, where, "needs a 'placements' list")
     pl = s["placements"]
@@ -290,13 +407,23 @@ def _parse_solution(s: Any, dim: int, k: int, path: str | os.PathLike) -> Soluti
             i = int(p["item"])
             pos[i] = p["position"]
             siz[i] = p["size"]
-        except (KeyError, TypeError, ValueError, IndexError) as e:
-            raise _fail(path, where, f"bad placement {p!r} ({e})") from None
+        except (KeyError, TypeError, ValueError, IndexError, OverflowError) as e:
+            raise _fail(path, where, f"bad placement {_short(p)} ({_short(str(e))})") from None
         if i in seen:
             raise _fail(path, where, f"item {i} placed twice")
         seen.add(i)
+    numbers = []
+    for key in ("reward", "seconds"):
+        v = s.get(key, 0.0)
+        try:
+            x = math.nan if isinstance(v, bool) or not isinstance(v, (int, float)) else float(v)
+        except OverflowError:  # an int beyond float's range
+            x = math.inf
+        if not math.isfinite(x):
+            raise _fail(path, where, f"its {key} is {_short(v)}, expected a finite number")
+        numbers.append(x)
     extra = {k2: v for k2, v in s.items() if k2 not in ("id", "placements", "reward", "seconds")}
-    return Solution(sid, pos, siz, float(s.get("reward", 0.0)), float(s.get("seconds", 0.0)), extra)
+    return Solution(sid, pos, siz, numbers[0], numbers[1], extra)
 
 
 def load_solutions(path: str | os.PathLike) -> tuple[int, str, list[Solution]]:

@@ -8,32 +8,37 @@ their own modules, listed in :data:`SUBCOMMANDS` as ``"module"`` names that defi
 from __future__ import annotations
 
 import argparse
+import contextlib
+import hashlib
 import importlib
 import os
+import signal
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, replace
 from functools import partial
 
 import numpy as np
 
 from sb3_r2.baselines import METHODS, MissingDependencyError, SolveOptions, get_method, score
-from sb3_r2.common.argtypes import positive_int
+from sb3_r2.common.argtypes import finite_non_negative_float, positive_int
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import check_packing, packing_reward
 from sb3_r2.envs.instances import (
+    MAX_ITEM_SIDE,
     InstanceFileError,
     InstanceSet,
     Solution,
     append_solution,
+    check_writable,
     load_instances,
     open_appended_solutions,
     save_instances,
     save_solutions,
 )
 
-__all__ = ["main", "partial_path", "solve_instances", "solve_to_file"]
+__all__ = ["MODEL_METHODS", "main", "model_sha256", "partial_path", "solve_instances", "solve_to_file"]
 
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("sb3_r2.r2zero.cli", "train an R2Zero model (Algorithm 1)"),
@@ -43,13 +48,62 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+#: the methods that read ``--model``, and the function giving their default model's path for a dimension
+MODEL_METHODS: dict[str, str] = {
+    "r2": "sb3_r2.r2zero.solve:default_model_path",
+    "r2-net": "sb3_r2.r2zero.solve:default_model_path",
+    "r2-cpsat": "sb3_r2.r2zero.solve:default_model_path",
+    "supervised": "sb3_r2.baselines.supervised:default_model_path",
+}
+
+
 class CliError(Exception):
     """An error reported as one line on stderr, exit status 2."""
 
 
+def _is_interrupt(e: BaseException) -> bool:
+    """Whether ``e`` is a Ctrl-C, or an error raised because of one: a KeyboardInterrupt raised while numba's
+    dispatcher runs a compiled function comes out as ``SystemError: CPUDispatcher(...) returned a result with an
+    exception set``, the KeyboardInterrupt as its cause."""
+    seen: set[int] = set()
+    todo: list[BaseException] = [e]
+    while todo:
+        x = todo.pop()
+        if id(x) in seen:
+            continue
+        seen.add(id(x))
+        if isinstance(x, KeyboardInterrupt):
+            return True
+        todo += [c for c in (x.__cause__, x.__context__) if c is not None]
+    return False
+
+
+@contextlib.contextmanager
+def _recording_sigint() -> Iterator[list[int]]:
+    """Within the block, Ctrl-C raises KeyboardInterrupt as usual (so a long instance stops at once) and is also
+    recorded in the yielded list, so that whatever exception it turns into on its way out is known to be it."""
+    got: list[int] = []
+
+    def handler(signum: int, frame: object) -> None:
+        got.append(signum)
+        raise KeyboardInterrupt
+
+    try:
+        before = signal.signal(signal.SIGINT, handler)
+    except ValueError:  # not the main thread: signals go elsewhere
+        yield got
+        return
+    try:
+        yield got
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 def add_solve_options(p: argparse.ArgumentParser) -> None:
     """Flags of :class:`~sb3_r2.baselines.SolveOptions` (shared by ``solve`` and ``benchmark``)."""
-    p.add_argument("--time-limit", type=float, default=None, help="seconds per instance (solvers, portfolios)")
+    p.add_argument(
+        "--time-limit", type=finite_non_negative_float, default=None, help="seconds per instance (solvers, portfolios)"
+    )
     p.add_argument("--workers", type=positive_int, default=None, help="CPU workers for CP-SAT (default: all cores)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     p.add_argument("--simulations", type=positive_int, default=300, help="MCTS simulations per move (default: 300)")
@@ -97,6 +151,40 @@ def _warm_up(method: str, dim: int, opts: SolveOptions) -> None:
     pay for loading a model file or compiling the env's kernels (the model is cached per process)."""
     items = np.ones((2, dim), dtype=np.int64)
     get_method(method)(items, dim, replace(opts, simulations=min(opts.simulations, 4)))
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore SIGINT within the block. Ctrl-C in a terminal reaches the whole process group, and the parent alone
+    should handle it (stop the workers, one line): a worker process started here inherits the ignored signal
+    from its first instruction, so one still importing cannot print a KeyboardInterrupt traceback either."""
+    try:
+        before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+def _init_worker(method: str, dim: int, opts: SolveOptions) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # as it was inherited (_sigint_ignored), whoever started the pool
+    _warm_up(method, dim, opts)
+
+
+def _stop_workers(pool: object) -> None:
+    """End the worker processes now, rather than waiting for the running instances (a CP-SAT instance can take
+    its whole time limit); the pool then counts as broken, and the queued instances fail with it."""
+    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    if terminate is not None:
+        terminate()
+        return
+    # before 3.14 only through the pool's own list; the futures are not cancelled first, as Python 3.11's pool
+    # then fails (InvalidStateError, from its thread) when it marks them broken
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.terminate()
 
 
 def solve_instances(
@@ -148,17 +236,19 @@ def solve_instances(
             with ProcessPoolExecutor(
                 max_workers=min(jobs, n),
                 mp_context=mp.get_context("spawn"),
-                initializer=_warm_up,
+                initializer=_init_worker,
                 initargs=(method, instances.dim, opts),
             ) as pool:
                 args = enumerate(zip(instances.ids, instances.items))
-                futures = {pool.submit(_solve_one, method, instances.dim, opts, iid, items): k for k, (iid, items) in args}
                 try:
+                    with _sigint_ignored():  # the workers start in submit, and are born ignoring it
+                        futures = {
+                            pool.submit(_solve_one, method, instances.dim, opts, iid, items): k for k, (iid, items) in args
+                        }
                     for f in as_completed(futures):
                         done(futures[f], f.result())
                 except BaseException:
-                    for f in futures:  # an error or Ctrl-C should not wait for every queued instance
-                        f.cancel()
+                    _stop_workers(pool)  # an error or Ctrl-C should not wait for the other instances
                     raise
     finally:
         if bar is not None:
@@ -169,6 +259,28 @@ def solve_instances(
 def partial_path(path: str | os.PathLike) -> str:
     """Where :func:`solve_to_file` keeps the instances solved so far: ``x.json`` -> ``x.partial.jsonl``."""
     return os.fspath(path).removesuffix(".json") + ".partial.jsonl"
+
+
+def model_sha256(method: str, dim: int, opts: SolveOptions) -> str | None:
+    """The SHA-256 of the model file ``method`` reads (``opts.model``, or its default for ``dim``); ``None`` for a
+    method without a model. A resumed run compares it, so a model retrained in place is noticed.
+
+    :raises FileNotFoundError: when the model file is missing.
+    """
+    if method not in MODEL_METHODS:
+        return None
+    if opts.model is None:
+        module, func = MODEL_METHODS[method].split(":")
+        path: str | os.PathLike = getattr(importlib.import_module(module), func)(dim)
+    else:
+        path = opts.model
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"model file {path} not found")
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def solve_to_file(
@@ -185,28 +297,33 @@ def solve_to_file(
     Each solution is appended to :func:`partial_path` as soon as it is checked, and a run interrupted at any
     moment resumes from it with only the missing instances. Every method is deterministic per instance, so
     the resumed file holds the packings an uninterrupted run would write (the resumed instances keep the
-    times measured when they were solved). The partial file's header names the method and ``opts``; resuming
-    with others is refused, and a kept packing that does not fit its instance (another instances file with
-    the same ids) is an error. The partial file is removed once ``path`` is written.
+    times measured when they were solved). The partial file's header names the method, ``opts`` and the SHA-256
+    of the model file a model method reads; resuming with others is refused (a header with no solution after it
+    is replaced instead), and a kept packing that does not fit its instance (another instances file with the
+    same ids) is an error. The partial file is removed once ``path`` is written. ``path`` and the partial file
+    are checked to be writable before anything is solved.
 
     :param progress: a progress bar, and a line saying how many instances are resumed.
     :param jobs: as in :func:`solve_instances`; not part of the header (the packings do not depend on it).
     :return: the solutions in the instances' order, and how many of them were kept from an earlier run.
     :raises InstanceFileError: on a partial file of another run, or a kept packing that does not fit.
+    :raises ValueError: when ``path`` or the partial file cannot be written (before anything is solved).
     """
     get_method(method)  # an unknown method or a missing extra fails before the partial file is touched
     part = partial_path(path)
-    d = os.path.dirname(part)
-    if d:
-        os.makedirs(d, exist_ok=True)
-    run = {"method": method, "dim": instances.dim, "options": asdict(opts)}
+    check_writable(path)
+    check_writable(part)
+    run: dict = {"method": method, "dim": instances.dim, "options": asdict(opts)}
+    sha = model_sha256(method, instances.dim, opts)
+    if sha is not None:
+        run["model_sha256"] = sha
     items = dict(zip(instances.ids, instances.items))
     have: dict[str, Solution] = {}
     for s in open_appended_solutions(part, instances.dim, run):
         if s.id not in items:
             continue
         errors = check_packing(items[s.id], s.positions, s.sizes, support=opts.support)
-        if not errors and abs(packing_reward(items[s.id], s.positions, s.sizes) - s.reward) > 1e-9:
+        if not errors and not abs(packing_reward(items[s.id], s.positions, s.sizes) - s.reward) <= 1e-9:
             errors = [f"its reward {s.reward} is not the packing's"]
         if errors:
             raise InstanceFileError(f"{part}: solution {s.id!r} does not fit that instance ({errors[0]}): remove the file")
@@ -226,8 +343,11 @@ def solve_to_file(
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
+    if args.side > MAX_ITEM_SIDE:
+        raise CliError(f"--side must be at most {MAX_ITEM_SIDE} (the largest item side of an instances file), got {args.side}")
     if not 1 <= args.n_items <= args.side**args.dim:
         raise CliError(f"--n-items must be in [1, side**dim = {args.side**args.dim}], got {args.n_items}")
+    check_writable(args.out)
     rng = np.random.default_rng(args.seed)
     items = [generate(args.dim, args.n_items, args.side, rng) for _ in range(args.count)]
     save_instances(
@@ -237,16 +357,34 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _same_file(a: str, b: str) -> bool:
+    """Whether ``a`` and ``b`` name one file: the same path once symlinks are resolved, or (both existing) one
+    file under two names, e.g. a hard link."""
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # b does not exist yet
+        return False
+
+
 def _cmd_solve(args: argparse.Namespace) -> int:
+    part = partial_path(args.out)
+    for target, what in ((args.out, "--out"), (part, f"the partial file of --out ({part})")):
+        if args.out and _same_file(args.instances, target):
+            raise CliError(f"--instances {args.instances} is {what}, which solving would overwrite: choose another --out")
     instances = load_instances(args.instances)
     opts = options_from_args(args)
-    part = partial_path(args.out)
-    try:
-        progress = not args.quiet and len(instances) > 1
-        sols, kept = solve_to_file(args.out, instances, args.method, opts, progress=progress, jobs=args.jobs)
-    except KeyboardInterrupt:
-        print(f"sb3-r2 solve: interrupted; solved instances are kept in {part}, the same command resumes", file=sys.stderr)
-        return 130
+    with _recording_sigint() as interrupted:
+        try:
+            progress = not args.quiet and len(instances) > 1
+            sols, kept = solve_to_file(args.out, instances, args.method, opts, progress=progress, jobs=args.jobs)
+        except BaseException as e:
+            if not (interrupted or _is_interrupt(e)):
+                raise
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C does not cut the message short
+            print(f"sb3-r2 solve: interrupted; solved instances are kept in {part}, the same command resumes", file=sys.stderr)
+            return 130
     rewards = np.array([score(s) for s in sols])
     secs = np.array([s.seconds for s in sols])
     print(
@@ -306,7 +444,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (InstanceFileError, MissingDependencyError, CliError, FileNotFoundError, ValueError) as e:
         print(f"sb3-r2 {args.command}: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except BaseException as e:
+        if not _is_interrupt(e):
+            raise
         print(f"sb3-r2 {args.command}: interrupted", file=sys.stderr)
         return 130
 

@@ -608,6 +608,9 @@ def solve_cpsat(
         prm.num_workers = workers
         prm.random_seed = int(seed)
         prm.max_time_in_seconds = max(0.05, seconds)
+        # CP-SAT's own Ctrl-C handler would end the search early and swallow the signal: the run would go on,
+        # keeping a packing an uninterrupted run would not give. Python then raises it once the search returns.
+        prm.catch_sigint_signal = False
         return solver
 
     # 3D: bin enumeration, a fixed-bin feasibility model per candidate bin (see the module docstring).

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["non_negative_float", "non_negative_int", "optional_float", "percentile_or_none", "positive_int"]
+__all__ = [
+    "finite_non_negative_float",
+    "non_negative_float",
+    "non_negative_int",
+    "optional_float",
+    "percentile_or_none",
+    "positive_int",
+]
 
 
 def positive_int(text: str) -> int:
@@ -28,6 +35,14 @@ def non_negative_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}") from None
     if not v >= 0:  # also rejects nan
         raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return v
+
+
+def finite_non_negative_float(text: str) -> float:
+    """A number >= 0, not ``inf`` (it goes into JSON files, which have no infinity)."""
+    v = non_negative_float(text)
+    if v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
     return v
 
 
