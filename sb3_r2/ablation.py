@@ -266,7 +266,7 @@ def _claim_folder(out: Path, settings: dict[str, Any]) -> None:
     _check_folder(out, settings)
     out.mkdir(parents=True, exist_ok=True)
     if not (out / "settings.json").exists():
-        (out / "settings.json").write_text(json.dumps(settings, indent=2) + "\n")
+        (out / "settings.json").write_text(json.dumps(settings, indent=2, allow_nan=False) + "\n")
 
 
 def run_ablation(
