@@ -62,7 +62,7 @@ def test_ctrl_c_is_one_line_and_130_wherever_it_lands(tmp_path, instances_3d):
     for k, (delay, jobs) in enumerate(tries):
         out = tmp_path / f"sol{k}.json"
         rc, err = _interrupted_solve(instances_3d, out, delay, jobs)
-        lines = [line for line in err.replace("\r", "\n").splitlines() if line.strip() and "inst/s" not in line]
+        lines = [line for line in err.replace("\r", "\n").splitlines() if line.strip() and not line.startswith("ep:")]
         assert rc == 130, (delay, jobs, err[-2000:])
         assert "Traceback" not in err and "Error" not in err, (delay, jobs, err[-2000:])
         assert lines == [
