@@ -112,6 +112,11 @@ def add_solve_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--beam", type=positive_int, default=1, help="beam width of the ep heuristic (default: 1)")
     p.add_argument("--no-support", dest="support", action="store_false", help="drop the centre-of-gravity constraint")
     p.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="let a --model file that needs unpickling load (unpickling can run code: only for files you trust)",
+    )
+    p.add_argument(
         "--jobs",
         type=positive_int,
         default=1,
@@ -130,6 +135,7 @@ def options_from_args(args: argparse.Namespace) -> SolveOptions:
         starts=args.starts,
         beam=args.beam,
         support=args.support,
+        trust_pickle=args.trust_pickle,
     )
 
 
@@ -232,6 +238,10 @@ def solve_instances(
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
+            # once here too: an error a worker's initializer raises (a refused model file) reaches the parent only
+            # as BrokenProcessPool, without its message
+            _warm_up(method, instances.dim, opts)
+
             # spawn: torch and OpenMP do not survive fork in a process that has used them
             with ProcessPoolExecutor(
                 max_workers=min(jobs, n),
@@ -313,7 +323,9 @@ def solve_to_file(
     part = partial_path(path)
     check_writable(path)
     check_writable(part)
-    run: dict = {"method": method, "dim": instances.dim, "options": asdict(opts)}
+    # trust_pickle only lets a file load: like jobs, it does not change the packings
+    options = {k: v for k, v in asdict(opts).items() if k != "trust_pickle"}
+    run: dict = {"method": method, "dim": instances.dim, "options": options}
     sha = model_sha256(method, instances.dim, opts)
     if sha is not None:
         run["model_sha256"] = sha
