@@ -2,7 +2,15 @@
 
 Example: ``sb3-r2 train --env BinPack2D-v0 --n-items 10 --percentile 75 --simulations 300 --total-timesteps 100000
 --save model.zip``. ``--percentile none`` trains Rank-Free; ``--wandb`` logs to Weights & Biases (tensorboard
-sync). Ctrl-C stops training and still saves the model.
+sync).
+
+Nothing of an interrupted run is lost. After every iteration (``--checkpoint-every``) the model, the replay
+``D`` and a progress record go to ``NAME.ckpt/`` next to ``--save NAME.zip``, each file written whole
+(temporary file, then rename); ``--resume NAME.ckpt`` continues from there exactly as the uninterrupted run
+would (same network after the same iterations), even after ``kill -9``. Ctrl-C (SIGINT) and SIGTERM stop at
+the next move and save the model as it is (exit 130 and 143); the checkpoint stays for ``--resume``. A run
+that ends normally writes ``--save`` and removes its checkpoint. Every output path is checked before
+training starts.
 """
 
 from __future__ import annotations
@@ -10,9 +18,14 @@ from __future__ import annotations
 import argparse
 import functools
 import os
+import signal
+import threading
 import time
+from pathlib import Path
+from typing import Any
 
 from sb3_r2.common.argtypes import non_negative_float, non_negative_int, optional_float, percentile_or_none, positive_int
+from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint, atomic_path, check_writable_folder
 
 __all__ = ["add_arguments", "run"]
 
@@ -48,9 +61,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     a.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     a.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda (default: auto)")
     a.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads (default: 1; small batches)")
-    o = p.add_argument_group("output")
-    o.add_argument("--save", required=True, help="model file to write (.zip)")
-    o.add_argument("--resume", default=None, help="continue training this saved model (its settings win)")
+    o = p.add_argument_group("output and resuming")
+    o.add_argument("--save", required=True, help="model file to write (.zip; written when training ends or is stopped)")
+    o.add_argument(
+        "--checkpoint-every",
+        type=non_negative_int,
+        default=1,
+        metavar="N",
+        help="checkpoint model, replay D and progress after every N iterations (default: 1; 0: never)",
+    )
+    o.add_argument("--checkpoint-dir", default=None, help="checkpoint folder (default: the --save name with .ckpt)")
+    o.add_argument(
+        "--resume",
+        default=None,
+        help="continue a run: a checkpoint folder (exactly where it stopped) or a saved model; "
+        "the saved settings win, --total-timesteps counts the moves already played",
+    )
+    o.add_argument("--load-replay", default=None, help="with --resume MODEL.zip: the replay D to continue with")
     o.add_argument(
         "--init-model",
         default=None,
@@ -60,8 +87,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--time-budget", type=non_negative_float, default=0, help="also stop after this many seconds of training (0: none)"
     )
     o.add_argument("--budget-clock", choices=("cpu", "wall"), default="cpu", help="what --time-budget counts (default: cpu)")
-    o.add_argument("--save-replay", default=None, help="also pickle the replay D here")
-    o.add_argument("--checkpoint-freq", type=non_negative_int, default=0, help="checkpoint every N moves (0: never)")
+    o.add_argument("--save-replay", default=None, help="also write the final replay D here (.npz; see --load-replay)")
     o.add_argument("--tensorboard-log", default=None, help="tensorboard folder (default: runs/ with --wandb, else none)")
     o.add_argument("--log-interval", type=positive_int, default=1, help="dump logs every N iterations (default: 1)")
     o.add_argument("--wandb", action="store_true", help="log to Weights & Biases (wandb.init(sync_tensorboard=True))")
@@ -70,21 +96,122 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     o.add_argument("--verbose", type=int, default=1, help="0 quiet, 1 logs (default: 1)")
 
 
+class _StopOnSignal:
+    """SIGINT and SIGTERM (while installed) ask training to stop at the next move; a second one raises
+    ``KeyboardInterrupt`` at once.
+
+    Stopping at a move rather than raising from the handler keeps the exception out of numba kernels (a
+    ``KeyboardInterrupt`` raised inside one surfaces as a ``SystemError``) and lets the model be saved whole.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.received is not None:
+            raise KeyboardInterrupt
+        self.received = signum
+
+    def __enter__(self) -> _StopOnSignal:
+        if threading.current_thread() is threading.main_thread():  # signal handlers can only be set there
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+    @property
+    def exit_status(self) -> int:
+        """``128 + signal number``, as a shell reports a process killed by it: 130 (SIGINT), 143 (SIGTERM)."""
+        return 128 + int(self.received or signal.SIGINT)
+
+
+def _stop_callback(stop: _StopOnSignal) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class StopOnSignal(BaseCallback):
+        def _on_step(self) -> bool:
+            return stop.received is None
+
+    return StopOnSignal()
+
+
+def _model_path(path: str) -> Path:
+    """``path`` as ``model.save`` writes it: SB3 adds ``.zip`` to a name without a suffix."""
+    p = Path(path)
+    return p if p.suffix else p.with_name(p.name + ".zip")
+
+
+def _npz_path(path: str) -> Path:
+    """``path`` as a replay file is written: ``.npz`` added if missing (as :func:`numpy.savez` does)."""
+    p = Path(path)
+    return p if p.suffix == ".npz" else p.with_name(p.name + ".npz")
+
+
+def _check_output(args: argparse.Namespace) -> tuple[Path, Path | None, Path | None]:
+    """Check every output path before anything is trained; returns the model, checkpoint and replay paths.
+
+    :raises ValueError: one line for the first path that cannot be written.
+    """
+    save = _model_path(args.save)
+    if save.is_dir():
+        raise ValueError(f"--save {args.save} is a folder, not a model file")
+    check_writable_folder(save.parent)
+    ckpt_dir = None
+    if args.checkpoint_every:
+        ckpt_dir = Path(args.checkpoint_dir) if args.checkpoint_dir else save.with_name(save.stem + ".ckpt")
+        if ckpt_dir.exists() and not ckpt_dir.is_dir():
+            raise ValueError(f"the checkpoint folder {ckpt_dir} is a file")
+        check_writable_folder(ckpt_dir if ckpt_dir.is_dir() else ckpt_dir.parent)
+        resuming_it = args.resume is not None and Path(args.resume).resolve() == ckpt_dir.resolve()
+        if TrainingCheckpoint(ckpt_dir).exists() and not resuming_it:
+            raise ValueError(
+                f"{ckpt_dir} holds the checkpoint of an unfinished run: continue it with --resume {ckpt_dir}, "
+                "or remove it (or pass another --checkpoint-dir)"
+            )
+    replay = None
+    if args.save_replay:
+        replay = _npz_path(args.save_replay)
+        if replay.is_dir():
+            raise ValueError(f"--save-replay {args.save_replay} is a folder")
+        check_writable_folder(replay.parent)
+    if args.resume is not None and not os.path.exists(args.resume):
+        raise ValueError(f"--resume {args.resume}: no such checkpoint folder or model file")
+    if args.load_replay is not None:
+        if args.resume is None or os.path.isdir(args.resume):
+            raise ValueError("--load-replay goes with --resume MODEL.zip (a checkpoint folder holds its replay)")
+        if not os.path.isfile(args.load_replay):
+            raise ValueError(f"--load-replay {args.load_replay}: no such file")
+    return save, ckpt_dir, replay
+
+
 def run(args: argparse.Namespace) -> int:
-    import gymnasium as gym
-    import torch as th
-    from stable_baselines3.common.callbacks import CheckpointCallback
-
-    import sb3_r2  # noqa: F401
-    from sb3_r2.r2zero import R2Zero
-
     if args.resume and args.init_model:
         raise ValueError("--resume and --init-model exclude each other: --resume continues a run, --init-model starts one")
-    th.set_num_threads(args.threads)
+    save, ckpt_dir, replay_path = _check_output(args)
+
+    import gymnasium as gym
+
+    import sb3_r2  # noqa: F401
+    from sb3_r2.common.callbacks import CLOCKS
+    from sb3_r2.r2zero import R2Zero
+
+    record: dict[str, Any] = {}
+    resume_ckpt = args.resume is not None and os.path.isdir(args.resume)
+    if resume_ckpt:
+        record = TrainingCheckpoint(args.resume).read()
+        # the checkpoint's env wins, as its model's settings do
+        args.env, args.n_items, args.side = record["env"], record["n_items"], record["side"]
     env_id = args.env if ":" in args.env else f"sb3_r2:{args.env}"
     env = gym.make(env_id, n_items=args.n_items, side=args.side)
     tb = args.tensorboard_log or ("runs" if args.wandb else None)
-    callbacks = []
+    callbacks: list[Any] = []
     run_ = None
     if args.wandb:
         import wandb
@@ -92,15 +219,22 @@ def run(args: argparse.Namespace) -> int:
 
         run_ = wandb.init(project=args.wandb_project, config=vars(args), sync_tensorboard=True)
         callbacks.append(WandbCallback(verbose=0))
-    if args.checkpoint_freq:
-        folder = os.path.splitext(args.save)[0] + "_checkpoints"
-        callbacks.append(CheckpointCallback(args.checkpoint_freq, folder, name_prefix="r2zero"))
+    spent = {clock: float(record.get(f"{clock}_s", 0.0)) for clock in CLOCKS}
+    budget = None
     if args.time_budget:
         from sb3_r2.common.callbacks import StopTrainingOnTimeBudget
 
-        callbacks.append(StopTrainingOnTimeBudget(args.time_budget, clock=args.budget_clock, verbose=args.verbose))
-    if args.resume:
-        model = R2Zero.load(args.resume, env=env, device=args.device, tensorboard_log=tb, verbose=args.verbose)
+        budget = StopTrainingOnTimeBudget(
+            args.time_budget, clock=args.budget_clock, spent=spent[args.budget_clock], verbose=args.verbose
+        )
+        callbacks.append(budget)
+    load_kwargs = {"device": args.device, "tensorboard_log": tb, "verbose": args.verbose, "n_threads": args.threads}
+    if resume_ckpt:
+        model, _ = TrainingCheckpoint(args.resume).load(R2Zero, env, **load_kwargs)
+    elif args.resume:
+        model = R2Zero.load(args.resume, env=env, **load_kwargs)
+        if args.load_replay:
+            model.load_replay_buffer(args.load_replay)
     else:
         warm = args.init_model is not None
         build = functools.partial(R2Zero.warm_start, args.init_model) if warm else functools.partial(R2Zero, "SetPolicy")
@@ -121,29 +255,58 @@ def run(args: argparse.Namespace) -> int:
             temperature=args.temperature,
             n_parallel_games=args.n_parallel_games,
             value_loss_coef=args.value_loss_coef,
+            n_threads=args.threads,
             policy_kwargs={"embed_dim": args.embed_dim, "n_layers": args.n_layers, "head_dim": args.head_dim},
             tensorboard_log=tb,
             verbose=args.verbose,
             seed=args.seed,
             device=args.device,
         )
-    t0 = time.time()
+    checkpoint = TrainingCheckpoint(ckpt_dir) if ckpt_dir is not None else None
+    t0 = {clock: f() for clock, f in CLOCKS.items()}
+
+    def write_checkpoint(m: Any) -> None:
+        assert checkpoint is not None
+        now = {clock: spent[clock] + f() - t0[clock] for clock, f in CLOCKS.items()}
+        extra = {"env": args.env, "n_items": args.n_items, "side": args.side, "total_timesteps": args.total_timesteps}
+        checkpoint.write(m, {**extra, "cpu_s": now["cpu"], "wall_s": now["wall"]})
+
+    if checkpoint is not None:
+        callbacks.append(IterationCheckpoint(write_checkpoint, every=args.checkpoint_every))
+    # --total-timesteps is the run's total: a resumed run plays what is left, so it ends where the
+    # uninterrupted one would
+    todo = args.total_timesteps - (model.num_timesteps if args.resume else 0)
     status = 0
-    try:
-        model.learn(
-            args.total_timesteps,
-            callback=callbacks or None,
-            log_interval=args.log_interval,
-            reset_num_timesteps=not args.resume,
-            progress_bar=args.progress_bar,
-        )
-    except KeyboardInterrupt:
-        print("sb3-r2 train: interrupted, saving the model as it is")
-        status = 130
-    model.save(args.save)
-    if args.save_replay:
-        model.save_replay_buffer(args.save_replay)
-    print(f"trained {model.num_timesteps} moves in {time.time() - t0:.0f} s; wrote {args.save}")
+    with _StopOnSignal() as stop:
+        callbacks.append(_stop_callback(stop))
+        try:
+            if todo > 0:
+                model.learn(
+                    todo,
+                    callback=callbacks,
+                    log_interval=args.log_interval,
+                    reset_num_timesteps=not args.resume,
+                    progress_bar=args.progress_bar,
+                )
+            elif args.verbose:
+                print(f"sb3-r2 train: the model has played {model.num_timesteps} moves already, nothing to train")
+        except KeyboardInterrupt:
+            stop.received = stop.received or signal.SIGINT
+        if stop.received is not None:
+            name = signal.Signals(stop.received).name
+            print(f"sb3-r2 train: interrupted ({name}), saving the model as it is")
+            status = stop.exit_status
+        with atomic_path(save) as tmp:
+            model.save(tmp)
+        if replay_path is not None:
+            with atomic_path(replay_path) as tmp:
+                model.save_replay_buffer(tmp)
+    if checkpoint is not None:
+        if status == 0:
+            checkpoint.remove()  # the run is complete: the model (and --save-replay) hold its final state
+        elif checkpoint.exists():
+            print(f"sb3-r2 train: continue exactly from the last completed iteration with --resume {checkpoint.folder}")
+    print(f"trained {model.num_timesteps} moves in {time.perf_counter() - t0['wall']:.0f} s; wrote {save}")
     if run_ is not None:
         run_.finish()
     return status

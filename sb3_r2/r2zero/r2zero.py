@@ -10,6 +10,7 @@ stores ``(s, pi, z)`` for every move in the replay ``D`` (the last ``replay_game
 
 from __future__ import annotations
 
+import contextlib
 import io
 import pathlib
 import sys
@@ -132,6 +133,10 @@ class R2Zero(BaseAlgorithm):
         ``a_t ~ pi``", i.e. 1); a float or a function of the move index ``t``; ``0`` plays the most visited.
     :param n_parallel_games: games searched in lockstep (their leaves share one network call).
     :param value_loss_coef: weight of the value loss.
+    :param n_threads: torch CPU threads while :meth:`learn` and :meth:`solve` run (set for the call, the
+        previous count restored after). The default 1 makes the network's floating-point sums, and so the
+        games and packings of a seed, the same on every machine whatever its core count (and the small
+        batches gain nothing from more threads); ``None`` keeps torch's current setting.
     :param stats_window_size: episodes averaged in the ``rollout/`` logs.
     :param tensorboard_log: tensorboard log folder (``None``: none).
     :param policy_kwargs: extra arguments of the policy (``embed_dim``, ``n_layers``, ``head_dim``,
@@ -165,6 +170,7 @@ class R2Zero(BaseAlgorithm):
         temperature: float | Callable[[int], float] = 1.0,
         n_parallel_games: int = 50,
         value_loss_coef: float = 1.0,
+        n_threads: int | None = 1,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -207,7 +213,10 @@ class R2Zero(BaseAlgorithm):
         self.temperature = temperature
         self.n_parallel_games = _int_at_least(n_parallel_games, 1, "n_parallel_games")
         self.value_loss_coef = float(value_loss_coef)
+        self.n_threads = None if n_threads is None else _int_at_least(n_threads, 1, "n_threads")
         self._reward_buffer_state: dict[str, Any] | None = None
+        # random states at the last iteration boundary (JSON-able, saved with the model), see learn()
+        self._resume_state: dict[str, Any] | None = None
         self._iteration = 0
         self._last_win_rate = float("nan")
         self._last_threshold = float("nan")
@@ -231,9 +240,11 @@ class R2Zero(BaseAlgorithm):
         self._rng = np.random.default_rng(self.seed)
         self._search: BatchedMCTS | None = None
         self._sim: Any = None
+        # a loaded model's random states, applied when learn() continues its run (reset_num_timesteps=False)
+        self._pending_resume = self._resume_state
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "reward_buffer", "_search", "_sim", "_rng"]
+        return [*super()._excluded_save_params(), "reward_buffer", "_search", "_sim", "_rng", "_pending_resume"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []
@@ -388,6 +399,15 @@ class R2Zero(BaseAlgorithm):
         A ``KeyboardInterrupt`` stops at once and is re-raised; the model stays usable (and savable): the
         network holds the last completed update and the unfinished games are dropped.
 
+        Resuming: after every iteration the model records its random states (:attr:`_resume_state`: the
+        move sampling and search noise, torch's generator, the env's instance generator). A model saved at
+        an iteration boundary (every save after ``learn`` returned normally, or a checkpoint from
+        :class:`~sb3_r2.common.checkpoint.IterationCheckpoint`), loaded, given its replay ``D``
+        (:meth:`load_replay_buffer`) and trained on with ``reset_num_timesteps=False`` continues exactly as
+        the uninterrupted run (the same parameters after the same iterations). A model saved in the middle
+        of an iteration (an interrupt, a callback that stopped training) resumes from the states of the
+        iteration before, with that iteration's finished games already in ``B`` and ``D``.
+
         :param total_timesteps: env steps (moves actually played) to train for.
         :param callback: SB3 callback(s): ``on_step`` after every move with ``dones``/``infos`` in
             ``locals``, ``on_rollout_start``/``on_rollout_end`` around each iteration's self-play.
@@ -397,24 +417,64 @@ class R2Zero(BaseAlgorithm):
         :param progress_bar: show a progress bar (tqdm and rich).
         """
         sim = self._game_simulator()
-        total_timesteps, callback = self._setup_learn(
-            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
-        )
-        callback.on_training_start(locals(), globals())
-        try:
-            while self.num_timesteps < total_timesteps:
-                if not self._self_play(sim, callback):
-                    break
-                self._iteration += 1
-                self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
-                self.train()
-                if log_interval and self._iteration % log_interval == 0:
-                    self.dump_logs()
-        finally:
-            self.policy.set_training_mode(False)
-            self._search = None
-            callback.on_training_end()
+        with _torch_threads(self.n_threads):
+            total_timesteps, callback = self._setup_learn(
+                total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+            )
+            # after _setup_learn: its env.reset() (seeded again by load) must not move the restored generator
+            pending, self._pending_resume = self._pending_resume, None
+            if pending is not None and not reset_num_timesteps:
+                self._set_resume_state(pending)
+            callback.on_training_start(locals(), globals())
+            try:
+                while self.num_timesteps < total_timesteps:
+                    if not self._self_play(sim, callback):
+                        break
+                    self._iteration += 1
+                    self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+                    self.train()
+                    self._resume_state = self._get_resume_state()
+                    if log_interval and self._iteration % log_interval == 0:
+                        self.dump_logs()
+            finally:
+                self.policy.set_training_mode(False)
+                self._search = None
+                callback.on_training_end()
         return self
+
+    def _get_resume_state(self) -> dict[str, Any]:
+        """The random states a resumed run needs, as plain JSON (a safe loader reads them without pickle)."""
+        state: dict[str, Any] = {
+            "iteration": int(self._iteration),
+            "rng": self._rng.bit_generator.state,
+            "torch": bytes(th.get_rng_state().tolist()).hex(),
+        }
+        if self.device.type == "cuda":
+            state["cuda"] = bytes(th.cuda.get_rng_state(self.device).tolist()).hex()
+        base = getattr(self.env.envs[0], "unwrapped", None) if isinstance(self.env, DummyVecEnv) else None
+        if base is not None and hasattr(base, "np_random"):
+            env_state: dict[str, Any] = {"np_random": base.np_random.bit_generator.state}
+            nxt = getattr(base, "_next_instance", None)  # an env cycling through an instance list
+            if isinstance(nxt, (int, np.integer)) and not isinstance(nxt, bool):
+                env_state["next_instance"] = int(nxt)
+            state["env"] = env_state
+        return state
+
+    def _set_resume_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`_get_resume_state` (the env's part only into an env of the same kind)."""
+        try:
+            self._rng.bit_generator.state = state["rng"]
+            th.set_rng_state(th.tensor(list(bytes.fromhex(state["torch"])), dtype=th.uint8))
+            if "cuda" in state and self.device.type == "cuda":
+                th.cuda.set_rng_state(th.tensor(list(bytes.fromhex(state["cuda"])), dtype=th.uint8), self.device)
+            env_state = state.get("env")
+            base = getattr(self.env.envs[0], "unwrapped", None) if isinstance(self.env, DummyVecEnv) else None
+            if env_state is not None and base is not None and hasattr(base, "np_random"):
+                base.np_random = _generator(env_state["np_random"])
+                if "next_instance" in env_state and hasattr(base, "_next_instance"):
+                    base._next_instance = int(env_state["next_instance"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+            raise ValueError(f"the model's saved random states cannot be restored ({type(e).__name__}: {e})") from None
 
     def _self_play(self, sim: Any, callback: BaseCallback) -> bool:
         """Play one iteration's games (Algorithm 1, inner loop); ``False`` when a callback stops training."""
@@ -575,6 +635,9 @@ class R2Zero(BaseAlgorithm):
     ) -> dict[str, Any] | list[dict[str, Any]]:
         """Solve with MCTS guided by the network (no noise, most visited move, tree reuse).
 
+        It runs on :attr:`n_threads` torch threads (1 by default), so a model gives the same packings on
+        every machine.
+
         :param env_or_items: a searchable env already ``reset`` (one game from its current state), one
             ``(N, dim)`` item array, or a list of item arrays (solved ``n_parallel`` at a time in lockstep).
         :param n_simulations: simulations per move (default: the training setting).
@@ -584,6 +647,12 @@ class R2Zero(BaseAlgorithm):
         :return: per game ``{"reward", "actions", "info"}`` (plus ``"positions"``, ``"sizes"`` for items);
             a list for a list of instances.
         """
+        with _torch_threads(self.n_threads):
+            return self._solve(
+                env_or_items, n_simulations=n_simulations, c_puct=c_puct, n_parallel=n_parallel, support=support
+            )
+
+    def _solve(self, env_or_items: Any, *, n_simulations, c_puct, n_parallel, support) -> Any:
         from sb3_r2.envs.binpack import BinPackEnv, default_max_candidates  # local: algorithm importable without envs
 
         n_sim = self.n_simulations if n_simulations is None else _int_at_least(n_simulations, 1, "n_simulations")
@@ -657,6 +726,30 @@ def run_search_games(
             search.set_roots(fresh, [cur[i] for i in fresh], [rets[i] for i in fresh])
         active = still
     return [{"reward": rets[i], "actions": acts[i], "info": infos[i], "state": cur[i]} for i in range(n)]
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int | None):
+    """Run the block on ``n`` torch CPU threads (``None``: as set), then restore the count."""
+    before = th.get_num_threads()
+    if n is None or n == before:
+        yield
+        return
+    th.set_num_threads(n)
+    try:
+        yield
+    finally:
+        th.set_num_threads(before)
+
+
+def _generator(state: dict[str, Any]) -> np.random.Generator:
+    """A numpy generator in the bit-generator ``state`` (``Generator.bit_generator.state``)."""
+    name = state["bit_generator"]
+    if name not in {"PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64"}:
+        raise ValueError(f"unknown bit generator {name!r}")
+    bit_generator = getattr(np.random, name)()
+    bit_generator.state = state
+    return np.random.Generator(bit_generator)
 
 
 def _int_at_least(value: Any, low: int, name: str) -> int:

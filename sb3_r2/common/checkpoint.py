@@ -1,0 +1,203 @@
+"""Atomic writes and resumable training checkpoints (model, replay ``D`` and a JSON progress record).
+
+A checkpoint is a folder holding one complete set of files per iteration boundary, ``iter-K.zip`` (the
+model: network, Adam state, settings, counters, ranked-reward buffer and the random states of
+:attr:`~sb3_r2.r2zero.R2Zero._resume_state`) and ``iter-K.replay.npz`` (``D``), and ``progress.json``,
+which names the set to resume from. Each file is written to a temporary name in the same folder and
+renamed (:func:`os.replace`) into place, and ``progress.json`` is replaced only once the set it names is
+complete, so a kill at any moment leaves either the previous checkpoint or the new one, never a mix.
+Older sets are removed after ``progress.json`` moved on.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import secrets
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3.common.callbacks import BaseCallback
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "IterationCheckpoint",
+    "TrainingCheckpoint",
+    "atomic_path",
+    "check_writable_folder",
+    "write_json_atomic",
+]
+
+#: version of ``progress.json``; a checkpoint of another format is refused.
+CHECKPOINT_FORMAT = 1
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """A temporary path in ``path``'s folder, renamed to ``path`` when the block succeeds, removed if it fails.
+
+    The temporary name keeps ``path``'s suffix, so writers that add a missing suffix (SB3's ``save``,
+    :func:`numpy.savez`) write exactly there. A reader of ``path`` sees the old file or the new one, whole.
+
+    :param path: the file to write.
+    """
+    path = Path(path)
+    # not mkstemp: its file is private (0600), and the writer should create it with the usual permissions
+    tmp_path = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}"
+    try:
+        yield tmp_path
+        # the data must be on disk before the rename makes it the file: a power cut should not leave an empty one
+        with open(tmp_path, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp_path, path)
+    finally:
+        tmp_path.unlink(missing_ok=True)
+
+
+def write_json_atomic(path: str | os.PathLike, data: Any, *, indent: int | None = 1) -> None:
+    """Write ``data`` as JSON to ``path`` through :func:`atomic_path`."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=indent), encoding="utf-8")
+
+
+def check_writable_folder(folder: str | os.PathLike) -> None:
+    """Make ``folder`` (and its parents) if needed and check that a file can be created in it.
+
+    :raises ValueError: one line naming the folder, when it cannot be made or written.
+    """
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"cannot write to {folder}: it is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        # os.access is not enough (root, ACLs, read-only mounts): try what training will do
+        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise ValueError(f"cannot write to {folder}: {e.strerror or e}") from None
+
+
+class TrainingCheckpoint:
+    """The checkpoint folder of one training run (see the module docstring for its layout).
+
+    :param folder: the folder (made on the first :meth:`write`).
+    """
+
+    def __init__(self, folder: str | os.PathLike) -> None:
+        self.folder = Path(folder)
+
+    @property
+    def progress_path(self) -> Path:
+        return self.folder / "progress.json"
+
+    def exists(self) -> bool:
+        return self.progress_path.is_file()
+
+    def read(self) -> dict[str, Any]:
+        """The progress record: ``format``, ``iteration``, ``num_timesteps``, ``model``, ``replay``, plus what
+        the caller stored in ``extra`` (paths are relative to the folder).
+
+        :raises ValueError: no checkpoint here, or not one this version writes.
+        """
+        try:
+            record = json.loads(self.progress_path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ValueError(f"{self.folder} holds no training checkpoint (no progress.json)") from None
+        except (OSError, ValueError) as e:
+            raise ValueError(f"{self.progress_path} is not a checkpoint record: {e}") from None
+        if not isinstance(record, dict) or record.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{self.progress_path} is not a checkpoint record of format {CHECKPOINT_FORMAT}")
+        for key in ("model", "replay"):
+            name = record.get(key)
+            # the record names files in this folder only: a crafted record must not point elsewhere
+            if not isinstance(name, str) or Path(name).name != name or not (self.folder / name).is_file():
+                raise ValueError(f"{self.progress_path}: its {key} file {name!r} is missing")
+        return record
+
+    def write(self, model: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Write ``model`` (``model.save``) and its replay ``D`` (``model.save_replay_buffer``), then the record.
+
+        Call it at an iteration boundary (e.g. from :class:`IterationCheckpoint`): a run resumed from there
+        continues exactly as the uninterrupted one.
+
+        :param model: an :class:`~sb3_r2.r2zero.R2Zero`.
+        :param extra: JSON-able fields stored in the record (settings, time spent ...).
+        :return: the record written.
+        """
+        self.folder.mkdir(parents=True, exist_ok=True)
+        it = int(model._iteration)
+        stem = f"iter-{it:06d}"
+        model_name, replay_name = f"{stem}.zip", f"{stem}.replay.npz"
+        with atomic_path(self.folder / model_name) as tmp:
+            model.save(tmp)
+        with atomic_path(self.folder / replay_name) as tmp:
+            model.save_replay_buffer(tmp)
+        record = {
+            **(extra or {}),
+            "format": CHECKPOINT_FORMAT,
+            "iteration": it,
+            "num_timesteps": int(model.num_timesteps),
+            "games": int(model._episode_num),
+            "model": model_name,
+            "replay": replay_name,
+        }
+        write_json_atomic(self.progress_path, record)
+        for old in self.folder.glob("iter-*"):
+            if old.name not in (model_name, replay_name):
+                old.unlink(missing_ok=True)
+        return record
+
+    def load(self, cls: Any, env: Any, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        """The model of the checkpoint with its replay ``D``, and the record.
+
+        :param cls: the algorithm class (:class:`~sb3_r2.r2zero.R2Zero`).
+        :param env: the env to train on.
+        :param kwargs: passed to ``cls.load`` (``device``, ``verbose`` ...).
+        """
+        record = self.read()
+        model = cls.load(self.folder / record["model"], env=env, **kwargs)
+        model.load_replay_buffer(self.folder / record["replay"])
+        return model, record
+
+    def remove(self) -> None:
+        """Delete the checkpoint's files and the folder (once the run's final model is written)."""
+        for p in (*self.folder.glob("iter-*"), self.progress_path):
+            p.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # not empty: something else lives there, leave it
+            self.folder.rmdir()
+
+
+class IterationCheckpoint(BaseCallback):
+    """Call ``write(model)`` after every ``every``-th iteration of :meth:`~sb3_r2.r2zero.R2Zero.learn`.
+
+    It runs at the next iteration's ``on_rollout_start``, i.e. after the update, when the model, ``D`` and
+    every random state sit exactly at an iteration boundary (nothing of the next iteration has run yet).
+    The first ``on_rollout_start`` of a ``learn`` call is skipped: nothing is new since the start (or the
+    checkpoint it resumed from).
+
+    :param write: called with the model, e.g. ``lambda m: checkpoint.write(m, extra)``.
+    :param every: iterations between checkpoints, ``>= 1``.
+    """
+
+    def __init__(self, write: Callable[[Any], Any], every: int = 1) -> None:
+        super().__init__()
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise ValueError(f"every must be an integer >= 1, got {every!r}")
+        self.write, self.every = write, every
+        self._first = True
+        self.n_written = 0
+
+    def _on_rollout_start(self) -> None:
+        if self._first:
+            self._first = False
+            return
+        if self.model._iteration % self.every == 0:
+            self.write(self.model)
+            self.n_written += 1
+
+    def _on_step(self) -> bool:
+        return True
