@@ -356,3 +356,34 @@ def test_cli_refuses_a_read_only_folder_before_training(tmp_path, monkeypatch, c
     finally:
         ro.chmod(0o755)
     assert "cannot write to" in capsys.readouterr().err
+
+
+def test_checkpoint_write_removes_older_sets_and_debris_of_a_killed_write(tmp_path):
+    ckpt = TrainingCheckpoint(tmp_path / "c")
+    model = tiny()
+    model.learn(TINY["episodes_per_iteration"] * N_ITEMS)
+    ckpt.write(model)
+    debris = ckpt.folder / ".iter-000001.replay.npz.4242.0badf00d.tmp.npz"  # what kill -9 mid-write leaves
+    debris.write_bytes(b"half")
+    (ckpt.folder / ".keep").write_text("not ours")
+    model.learn(TINY["episodes_per_iteration"] * N_ITEMS, reset_num_timesteps=False)
+    record = ckpt.write(model)
+    assert sorted(p.name for p in ckpt.folder.iterdir()) == sorted(
+        [".keep", "progress.json", record["model"], record["replay"]]
+    )
+    ckpt.remove()
+    assert [p.name for p in ckpt.folder.iterdir()] == [".keep"]  # a folder holding other files is kept
+
+
+def test_cli_refuses_an_unwritable_folder_before_training(tmp_path, monkeypatch, capsys):
+    """As the read-only test, also when run as root: a folder where no file can be created."""
+    import sb3_r2.common.checkpoint as checkpoint
+
+    def denied(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(R2Zero, "learn", _no_training)
+    monkeypatch.setattr(checkpoint.tempfile, "mkstemp", denied)
+    assert main(cli_args(tmp_path, 100)) == 2
+    err = capsys.readouterr().err
+    assert err == f"sb3-r2 train: error: cannot write to {tmp_path}: Permission denied\n"

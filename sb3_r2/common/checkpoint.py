@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import secrets
 import tempfile
 from collections.abc import Callable, Iterator
@@ -33,6 +34,8 @@ __all__ = [
 
 #: version of ``progress.json``; a checkpoint of another format is refused.
 CHECKPOINT_FORMAT = 1
+#: the names :func:`atomic_path` gives its temporary files
+_TMP_NAME = re.compile(r"\..+\.\d+\.[0-9a-f]{8}\.tmp(\.[^.]*)?")
 
 
 @contextlib.contextmanager
@@ -46,7 +49,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """
     path = Path(path)
     # not mkstemp: its file is private (0600), and the writer should create it with the usual permissions
-    tmp_path = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}"
+    tmp_path = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}"  # see _TMP_NAME
     try:
         yield tmp_path
         # the data must be on disk before the rename makes it the file: a power cut should not leave an empty one
@@ -146,7 +149,8 @@ class TrainingCheckpoint:
             "replay": replay_name,
         }
         write_json_atomic(self.progress_path, record)
-        for old in self.folder.glob("iter-*"):
+        # older sets, and temporary files a kill left behind (one writer per folder: none is in use now)
+        for old in (*self.folder.glob("iter-*"), *self._debris()):
             if old.name not in (model_name, replay_name):
                 old.unlink(missing_ok=True)
         return record
@@ -163,9 +167,13 @@ class TrainingCheckpoint:
         model.load_replay_buffer(self.folder / record["replay"])
         return model, record
 
+    def _debris(self) -> list[Path]:
+        """Temporary files of :func:`atomic_path` that a kill left in the folder."""
+        return [p for p in self.folder.glob(".*.tmp*") if _TMP_NAME.fullmatch(p.name)]
+
     def remove(self) -> None:
         """Delete the checkpoint's files and the folder (once the run's final model is written)."""
-        for p in (*self.folder.glob("iter-*"), self.progress_path):
+        for p in (*self.folder.glob("iter-*"), *self._debris(), self.progress_path):
             p.unlink(missing_ok=True)
         with contextlib.suppress(OSError):  # not empty: something else lives there, leave it
             self.folder.rmdir()

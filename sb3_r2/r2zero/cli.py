@@ -207,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
     if resume_ckpt:
         record = TrainingCheckpoint(args.resume).read()
         # the checkpoint's env wins, as its model's settings do
-        args.env, args.n_items, args.side = record["env"], record["n_items"], record["side"]
+        args.env, args.n_items, args.side = (record.get(k, getattr(args, k)) for k in ("env", "n_items", "side"))
     env_id = args.env if ":" in args.env else f"sb3_r2:{args.env}"
     env = gym.make(env_id, n_items=args.n_items, side=args.side)
     tb = args.tensorboard_log or ("runs" if args.wandb else None)
@@ -292,6 +292,10 @@ def run(args: argparse.Namespace) -> int:
                 print(f"sb3-r2 train: the model has played {model.num_timesteps} moves already, nothing to train")
         except KeyboardInterrupt:
             stop.received = stop.received or signal.SIGINT
+        except SystemError:
+            # a second signal raised inside a numba kernel surfaces as "returned a result with an exception set"
+            if stop.received is None:
+                raise
         if stop.received is not None:
             name = signal.Signals(stop.received).name
             print(f"sb3-r2 train: interrupted ({name}), saving the model as it is")
