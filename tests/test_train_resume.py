@@ -238,8 +238,8 @@ def test_cli_checkpoints_and_resumes_exactly_after_a_crash(tmp_path, monkeypatch
     # a fresh run must not overwrite the checkpoint of the unfinished one
     assert main(cli_args(tmp_path, total)) == 2
     argv = [*cli_args(tmp_path, total), "--resume", str(tmp_path / "m.ckpt"), "--save-replay", str(tmp_path / "m.npz")]
-    assert main(argv) == 0
-    assert not (tmp_path / "m.ckpt").exists()
+    assert main([*argv, "--checkpoint-every", "0"]) == 0
+    assert not (tmp_path / "m.ckpt").exists()  # finished: the checkpoint it resumed from is stale, even unrefreshed
     assert_same_training_state(ref, load_with_replay(tmp_path / "m.zip", tmp_path / "m.npz"))
 
 
@@ -387,3 +387,21 @@ def test_cli_refuses_an_unwritable_folder_before_training(tmp_path, monkeypatch,
     assert main(cli_args(tmp_path, 100)) == 2
     err = capsys.readouterr().err
     assert err == f"sb3-r2 train: error: cannot write to {tmp_path}: Permission denied\n"
+
+
+def test_cli_resumed_time_budget_counts_the_time_already_spent(tmp_path, monkeypatch):
+    train = R2Zero.train
+
+    def crash_in_third_update(self):
+        if self._iteration == 3:
+            raise _Killed
+        train(self)
+
+    monkeypatch.setattr(R2Zero, "train", crash_in_third_update)
+    with pytest.raises(_Killed):
+        main(cli_args(tmp_path, 10**6))
+    monkeypatch.undo()
+    spent = TrainingCheckpoint(tmp_path / "m.ckpt").read()["wall_s"]
+    argv = [*cli_args(tmp_path, 10**6), "--resume", str(tmp_path / "m.ckpt"), "--budget-clock", "wall"]
+    assert main([*argv, "--time-budget", str(spent * 0.99)]) == 0
+    assert R2Zero.load(tmp_path / "m.zip", device="cpu").num_timesteps == 2 * MOVES_PER_ITERATION + 1  # stopped at once

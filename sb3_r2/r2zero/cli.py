@@ -154,8 +154,9 @@ def _npz_path(path: str) -> Path:
     return p if p.suffix == ".npz" else p.with_name(p.name + ".npz")
 
 
-def _check_output(args: argparse.Namespace) -> tuple[Path, Path | None, Path | None]:
-    """Check every output path before anything is trained; returns the model, checkpoint and replay paths.
+def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
+    """Check every output path before anything is trained; returns the model, checkpoint and replay paths
+    (the checkpoint folder even with ``--checkpoint-every 0``: a run resumed from it removes it at the end).
 
     :raises ValueError: one line for the first path that cannot be written.
     """
@@ -163,9 +164,8 @@ def _check_output(args: argparse.Namespace) -> tuple[Path, Path | None, Path | N
     if save.is_dir():
         raise ValueError(f"--save {args.save} is a folder, not a model file")
     check_writable_folder(save.parent)
-    ckpt_dir = None
+    ckpt_dir = Path(args.checkpoint_dir) if args.checkpoint_dir else save.with_name(save.stem + ".ckpt")
     if args.checkpoint_every:
-        ckpt_dir = Path(args.checkpoint_dir) if args.checkpoint_dir else save.with_name(save.stem + ".ckpt")
         if ckpt_dir.exists() and not ckpt_dir.is_dir():
             raise ValueError(f"the checkpoint folder {ckpt_dir} is a file")
         check_writable_folder(ckpt_dir if ckpt_dir.is_dir() else ckpt_dir.parent)
@@ -262,16 +262,15 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             device=args.device,
         )
-    checkpoint = TrainingCheckpoint(ckpt_dir) if ckpt_dir is not None else None
+    checkpoint = TrainingCheckpoint(ckpt_dir)
     t0 = {clock: f() for clock, f in CLOCKS.items()}
 
     def write_checkpoint(m: Any) -> None:
-        assert checkpoint is not None
         now = {clock: spent[clock] + f() - t0[clock] for clock, f in CLOCKS.items()}
         extra = {"env": args.env, "n_items": args.n_items, "side": args.side, "total_timesteps": args.total_timesteps}
         checkpoint.write(m, {**extra, "cpu_s": now["cpu"], "wall_s": now["wall"]})
 
-    if checkpoint is not None:
+    if args.checkpoint_every:
         callbacks.append(IterationCheckpoint(write_checkpoint, every=args.checkpoint_every))
     # --total-timesteps is the run's total: a resumed run plays what is left, so it ends where the
     # uninterrupted one would
@@ -305,11 +304,11 @@ def run(args: argparse.Namespace) -> int:
         if replay_path is not None:
             with atomic_path(replay_path) as tmp:
                 model.save_replay_buffer(tmp)
-    if checkpoint is not None:
-        if status == 0:
-            checkpoint.remove()  # the run is complete: the model (and --save-replay) hold its final state
-        elif checkpoint.exists():
-            print(f"sb3-r2 train: continue exactly from the last completed iteration with --resume {checkpoint.folder}")
+    resumed_own = resume_ckpt and Path(args.resume).resolve() == ckpt_dir.resolve()
+    if status == 0 and (args.checkpoint_every or resumed_own):
+        checkpoint.remove()  # the run is complete: the model (and --save-replay) hold its final state
+    elif status and checkpoint.exists():
+        print(f"sb3-r2 train: continue exactly from the last completed iteration with --resume {checkpoint.folder}")
     print(f"trained {model.num_timesteps} moves in {time.perf_counter() - t0['wall']:.0f} s; wrote {save}")
     if run_ is not None:
         run_.finish()
