@@ -405,3 +405,21 @@ def test_cli_resumed_time_budget_counts_the_time_already_spent(tmp_path, monkeyp
     argv = [*cli_args(tmp_path, 10**6), "--resume", str(tmp_path / "m.ckpt"), "--budget-clock", "wall"]
     assert main([*argv, "--time-budget", str(spent * 0.99)]) == 0
     assert R2Zero.load(tmp_path / "m.zip", device="cpu").num_timesteps == 2 * MOVES_PER_ITERATION + 1  # stopped at once
+
+
+@pytest.mark.parametrize(
+    "state",
+    [
+        "junk",
+        {"rng": {"bit_generator": "os.system", "state": {}}, "torch": ""},
+        {"rng": None, "torch": "00"},
+        {"iteration": 1, "torch": "zz"},
+    ],
+)
+def test_a_bad_saved_random_state_is_one_clear_error(tmp_path, state):
+    model = tiny()
+    model._resume_state = state
+    model.save(tmp_path / "m.zip")
+    loaded = R2Zero.load(tmp_path / "m.zip", env=make_env(), device="cpu")
+    with pytest.raises(ValueError, match="saved random states cannot be restored"):
+        loaded.learn(10, reset_num_timesteps=False)

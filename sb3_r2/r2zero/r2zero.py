@@ -473,7 +473,7 @@ class R2Zero(BaseAlgorithm):
                 base.np_random = _generator(env_state["np_random"])
                 if "next_instance" in env_state and hasattr(base, "_next_instance"):
                     base._next_instance = int(env_state["next_instance"])
-        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+        except (AttributeError, KeyError, TypeError, ValueError, RuntimeError) as e:
             raise ValueError(f"the model's saved random states cannot be restored ({type(e).__name__}: {e})") from None
 
     def _self_play(self, sim: Any, callback: BaseCallback) -> bool:
