@@ -358,6 +358,7 @@ def run_ablation(
             n_parallel_games=min(50, settings["episodes_per_iteration"]),
             seed=settings["seed"],
             device="cpu",
+            n_threads=None,  # sb3-r2 ablation --threads set torch's count: keep it
         )
         recorder = GameRewardRecorder(verbose=verbose)
         model.learn(settings["total_timesteps"], callback=recorder, log_interval=0)
