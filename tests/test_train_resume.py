@@ -290,17 +290,33 @@ def _wait_for_checkpoint(folder: Path, proc: subprocess.Popen, after: int = 0, t
     pytest.fail(f"no checkpoint in {folder} after {timeout} s")
 
 
-def test_cli_sigkill_then_sigterm_then_resume_equals_the_uninterrupted_run(tmp_path):
+@pytest.fixture
+def spawn():
+    """Start ``sb3-r2`` subprocesses; any still running when the test ends (a failure) is killed."""
+    procs: list[subprocess.Popen] = []
+
+    def start(argv: list[str]) -> subprocess.Popen:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        cmd = [sys.executable, "-m", "sb3_r2", *argv]
+        procs.append(subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+        return procs[-1]
+
+    yield start
+    for proc in procs:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()
+
+
+def test_cli_sigkill_then_sigterm_then_resume_equals_the_uninterrupted_run(tmp_path, spawn):
     endless = cli_args(tmp_path, 10**9)
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    cmd = [sys.executable, "-m", "sb3_r2", *endless]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = spawn(endless)
     killed_at = _wait_for_checkpoint(tmp_path / "m.ckpt", proc)["iteration"]
     proc.send_signal(signal.SIGKILL)
     proc.wait(30)
     assert not (tmp_path / "m.zip").exists()  # kill -9 saved nothing: only the checkpoint holds the run
 
-    proc = subprocess.Popen([*cmd, "--resume", str(tmp_path / "m.ckpt")], env=env, stdout=subprocess.PIPE, text=True)
+    proc = spawn([*endless, "--resume", str(tmp_path / "m.ckpt")])
     _wait_for_checkpoint(tmp_path / "m.ckpt", proc, after=killed_at)
     proc.send_signal(signal.SIGTERM)
     out, _ = proc.communicate(timeout=60)
