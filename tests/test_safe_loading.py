@@ -156,6 +156,27 @@ def test_cli_train_refuses_the_crafted_model(flag, crafted, marker, tmp_path, ca
     assert not (tmp_path / "out.zip").exists()
 
 
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_cli_solve_trust_pickle_loads_the_crafted_model(jobs, crafted, marker, tmp_path, capsys):
+    """``--trust-pickle`` is the CLI's ``trust_pickle=True``; without it, ``--jobs 2`` refuses in one line too
+    (the error of a worker's initializer would otherwise surface as BrokenProcessPool)."""
+    inst = str(tmp_path / "two.json")  # two instances: one would be solved in this process
+    assert main(["generate", "--dim", "2", "--n-items", "4", "--count", "2", "--out", inst]) == 0
+    argv = ["solve", "--method", "r2", "--model", str(crafted), "--instances", inst, "--simulations", "2", "--quiet"]
+    out = tmp_path / "o.json"
+    assert main([*argv, "--jobs", jobs, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert not marker.exists() and "'evil'" in err and len(err.splitlines()) == 1
+    assert main([*argv, "--jobs", jobs, "--out", str(out), "--trust-pickle"]) == 0
+    assert marker.exists() and out.is_file()
+
+
+def test_cli_train_trust_pickle_loads_the_crafted_model(crafted, marker, tmp_path):
+    argv = ["train", "--env", "BinPack2D-v0", "--n-items", "4", "--total-timesteps", "1", "--verbose", "0"]
+    assert main([*argv, "--resume", str(crafted), "--save", str(tmp_path / "out.zip"), "--trust-pickle"]) == 0
+    assert marker.exists() and (tmp_path / "out.zip").is_file()
+
+
 def test_train_for_size_refuses_a_crafted_checkpoint_and_init(crafted, marker, tmp_path):
     target = tmp_path / "models" / "2d_5.zip"
     partial, _, meta = sizes._paths(target)
