@@ -18,16 +18,16 @@ number written is too (``NaN`` and ``Infinity`` are not JSON: other tools could 
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
 import reprlib
-import secrets
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from sb3_r2.common.files import write_json_atomic
 
 __all__ = [
     "INSTANCES_FORMAT",
@@ -38,7 +38,6 @@ __all__ = [
     "InstanceSet",
     "Solution",
     "append_solution",
-    "check_writable",
     "load_appended_solutions",
     "load_instances",
     "load_solutions",
@@ -47,7 +46,6 @@ __all__ = [
     "save_instances",
     "save_solutions",
     "solution_record",
-    "write_json_atomic",
 ]
 
 INSTANCES_FORMAT = "sb3-r2/instances@1"
@@ -199,75 +197,6 @@ def save_instances(path: str | os.PathLike, instances: InstanceSet) -> None:
     write_json_atomic(path, data)
 
 
-def _temp_path(path: str) -> str:
-    """A fresh name beside ``path`` for a file that is then renamed onto it (a fixed name such as ``path.tmp``
-    could be another file of the user's, and two writers would share it)."""
-    folder, name = os.path.split(path)
-    return os.path.join(folder, f".{name}.{secrets.token_hex(4)}.tmp")
-
-
-def _create_temp(path: str) -> tuple[int, str]:
-    while True:
-        tmp = _temp_path(path)
-        try:  # 0o666 less the umask, as open() would give the file itself
-            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), tmp
-        except FileExistsError:
-            continue
-
-
-def _write_atomic(path: str | os.PathLike, text: str) -> None:
-    path = os.fspath(path)
-    d = os.path.dirname(path)
-    if d:
-        os.makedirs(d, exist_ok=True)
-    fd, tmp = _create_temp(path)
-    try:
-        with open(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)  # a reader sees the old file or the new one, never half of one
-    except BaseException:  # also Ctrl-C: no temporary file is left behind
-        with contextlib.suppress(OSError):
-            os.remove(tmp)
-        raise
-
-
-def write_json_atomic(path: str | os.PathLike, data: dict[str, Any], *, indent: int | None = None) -> None:
-    """Write ``data`` as JSON to ``path`` through a temporary file in the same folder, so a reader never sees
-    half a file and a failed write leaves the old one.
-
-    :raises ValueError: if ``data`` holds ``NaN`` or an infinity (not JSON).
-    """
-    _write_atomic(path, json.dumps(data, indent=indent, allow_nan=False))
-
-
-def check_writable(path: str | os.PathLike) -> None:
-    """Check, before any work is done, that :func:`write_json_atomic` can write ``path``: it is not a folder, its
-    folder is a folder (created if missing) where a file of that name's length can be created and removed.
-
-    :raises ValueError: one line saying why not.
-    """
-    p = os.fspath(path)
-    if not p:
-        raise ValueError("the output path is empty")
-    if os.path.isdir(p):
-        raise ValueError(f"{p} is a folder, not a file")
-    folder = os.path.dirname(os.path.abspath(p))
-    up = folder
-    while not os.path.lexists(up):
-        up = os.path.dirname(up)
-    if not os.path.isdir(up):
-        raise ValueError(f"cannot write {p}: {up} is not a folder")
-    try:
-        os.makedirs(folder, exist_ok=True)
-        fd, tmp = _create_temp(p)  # the longest name written there: the temporary file
-        os.close(fd)
-        os.remove(tmp)
-    except OSError as e:
-        raise ValueError(f"cannot write {p} ({e.strerror or e})") from None
-
-
 def solution_record(s: Solution) -> dict[str, Any]:
     """One entry of a solutions file's ``"solutions"`` list."""
     placements = [
@@ -379,7 +308,7 @@ def open_appended_solutions(path: str | os.PathLike, dim: int, run: dict[str, An
     run = json.loads(json.dumps(run, default=str, allow_nan=False))  # as it reads back: tuples become lists
     header, records = _read_appended(path)
     if not records:  # nothing to keep: whatever run wrote the header, this one starts the file afresh
-        _write_atomic(path, json.dumps({"format": PARTIAL_FORMAT, "run": run}, allow_nan=False) + "\n")
+        write_json_atomic(path, {"format": PARTIAL_FORMAT, "run": run}, trailing="\n")
         return []
     if header is not None and header["run"] != run:
         theirs, ours = _flat(header["run"]), _flat(run)

@@ -44,13 +44,13 @@ from dataclasses import replace
 import numpy as np
 
 from sb3_r2.baselines import METHODS, SolveOptions, score
+from sb3_r2.common.files import write_json_atomic
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.instances import (
     InstanceSet,
     load_instances,
     load_solutions,
     save_instances,
-    write_json_atomic,
 )
 
 __all__ = ["add_arguments", "collect_rows", "run", "run_benchmark", "write_head_to_head"]

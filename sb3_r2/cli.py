@@ -23,6 +23,7 @@ import numpy as np
 
 from sb3_r2.baselines import METHODS, MissingDependencyError, SolveOptions, get_method, score
 from sb3_r2.common.argtypes import finite_non_negative_float, positive_int
+from sb3_r2.common.files import check_writable
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import check_packing, packing_reward
 from sb3_r2.envs.instances import (
@@ -31,7 +32,6 @@ from sb3_r2.envs.instances import (
     InstanceSet,
     Solution,
     append_solution,
-    check_writable,
     load_instances,
     open_appended_solutions,
     save_instances,

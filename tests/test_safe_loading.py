@@ -23,10 +23,10 @@ from stable_baselines3.common import save_util
 from sb3_r2 import R2Zero
 from sb3_r2.baselines import SolveOptions, supervised
 from sb3_r2.cli import main
+from sb3_r2.common.files import atomic_write
 from sb3_r2.common.serialization import (
     FORMAT_KEY,
     UnsafeFileError,
-    atomic_write,
     serialized_keys,
     space_from_spec,
     space_to_spec,

@@ -17,8 +17,9 @@ import pytest
 from sb3_r2 import cli
 from sb3_r2.baselines import SolveOptions
 from sb3_r2.cli import main, model_sha256, partial_path, solve_to_file
+from sb3_r2.common.files import write_json_atomic
 from sb3_r2.envs import InstanceFileError, load_instances, load_solutions
-from sb3_r2.envs.instances import PARTIAL_FORMAT, solution_record, write_json_atomic
+from sb3_r2.envs.instances import PARTIAL_FORMAT, solution_record
 
 
 @pytest.fixture

@@ -18,7 +18,8 @@ import torch as th
 
 from sb3_r2 import R2Zero
 from sb3_r2.cli import main
-from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint, atomic_path, write_json_atomic
+from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
+from sb3_r2.common.files import atomic_path, write_json_atomic
 
 TINY = {
     "n_simulations": 3,
@@ -393,13 +394,13 @@ def test_checkpoint_write_removes_older_sets_and_debris_of_a_killed_write(tmp_pa
 
 def test_cli_refuses_an_unwritable_folder_before_training(tmp_path, monkeypatch, capsys):
     """As the read-only test, also when run as root: a folder where no file can be created."""
-    import sb3_r2.common.checkpoint as checkpoint
+    import sb3_r2.common.files as files
 
     def denied(*args, **kwargs):
         raise PermissionError(13, "Permission denied")
 
     monkeypatch.setattr(R2Zero, "learn", _no_training)
-    monkeypatch.setattr(checkpoint.tempfile, "mkstemp", denied)
+    monkeypatch.setattr(files, "_create_temp", denied)
     assert main(cli_args(tmp_path, 100)) == 2
     err = capsys.readouterr().err
     assert err == f"sb3-r2 train: error: cannot write to {tmp_path}: Permission denied\n"

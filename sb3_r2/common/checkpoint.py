@@ -1,4 +1,4 @@
-"""Atomic writes and resumable training checkpoints (model, replay ``D`` and a JSON progress record).
+"""Resumable training checkpoints (model, replay ``D`` and a JSON progress record).
 
 A checkpoint is a folder holding one complete set of files per iteration boundary, ``iter-K.zip`` (the
 model: network, Adam state, settings, counters, ranked-reward buffer and the random states of
@@ -14,74 +14,22 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import re
-import secrets
-import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_r2.common.files import TEMP_NAME, atomic_path, write_json_atomic
+
 __all__ = [
     "CHECKPOINT_FORMAT",
     "IterationCheckpoint",
     "TrainingCheckpoint",
-    "atomic_path",
-    "check_writable_folder",
-    "write_json_atomic",
 ]
 
 #: version of ``progress.json``; a checkpoint of another format is refused.
 CHECKPOINT_FORMAT = 1
-#: the names :func:`atomic_path` gives its temporary files
-_TMP_NAME = re.compile(r"\..+\.\d+\.[0-9a-f]{8}\.tmp(\.[^.]*)?")
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """A temporary path in ``path``'s folder, renamed to ``path`` when the block succeeds, removed if it fails.
-
-    The temporary name keeps ``path``'s suffix, so writers that add a missing suffix (SB3's ``save``,
-    :func:`numpy.savez`) write exactly there. A reader of ``path`` sees the old file or the new one, whole.
-
-    :param path: the file to write.
-    """
-    path = Path(path)
-    # not mkstemp: its file is private (0600), and the writer should create it with the usual permissions
-    tmp_path = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}"  # see _TMP_NAME
-    try:
-        yield tmp_path
-        # the data must be on disk before the rename makes it the file: a power cut should not leave an empty one
-        with open(tmp_path, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp_path, path)
-    finally:
-        tmp_path.unlink(missing_ok=True)
-
-
-def write_json_atomic(path: str | os.PathLike, data: Any, *, indent: int | None = 1) -> None:
-    """Write ``data`` as JSON to ``path`` through :func:`atomic_path`."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(data, indent=indent), encoding="utf-8")
-
-
-def check_writable_folder(folder: str | os.PathLike) -> None:
-    """Make ``folder`` (and its parents) if needed and check that a file can be created in it.
-
-    :raises ValueError: one line naming the folder, when it cannot be made or written.
-    """
-    folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise ValueError(f"cannot write to {folder}: it is a file, not a folder")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        # os.access is not enough (root, ACLs, read-only mounts): try what training will do
-        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=folder)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as e:
-        raise ValueError(f"cannot write to {folder}: {e.strerror or e}") from None
 
 
 class TrainingCheckpoint:
@@ -148,7 +96,7 @@ class TrainingCheckpoint:
             "model": model_name,
             "replay": replay_name,
         }
-        write_json_atomic(self.progress_path, record)
+        write_json_atomic(self.progress_path, record, indent=1)
         # older sets, and temporary files a kill left behind (one writer per folder: none is in use now)
         for old in (*self.folder.glob("iter-*"), *self._debris()):
             if old.name not in (model_name, replay_name):
@@ -169,7 +117,7 @@ class TrainingCheckpoint:
 
     def _debris(self) -> list[Path]:
         """Temporary files of :func:`atomic_path` that a kill left in the folder."""
-        return [p for p in self.folder.glob(".*.tmp*") if _TMP_NAME.fullmatch(p.name)]
+        return [p for p in self.folder.glob(".*.tmp*") if TEMP_NAME.fullmatch(p.name)]
 
     def remove(self) -> None:
         """Delete the checkpoint's files and the folder (once the run's final model is written)."""

@@ -13,15 +13,13 @@ builds tensors and plain containers.
 
 from __future__ import annotations
 
-import contextlib
 import io
 import json
 import os
 import pathlib
-import secrets
 import zipfile
 import zlib
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import IO, Any
 
 import numpy as np
@@ -32,7 +30,6 @@ __all__ = [
     "FORMAT_KEY",
     "FORMAT_VERSION",
     "UnsafeFileError",
-    "atomic_write",
     "decode_kwargs",
     "encode_kwargs",
     "read_model_zip",
@@ -348,32 +345,3 @@ def safe_custom_objects(
     return objs
 
 
-def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) -> None:
-    """Write a file whole or not at all: ``write(f)`` fills a temporary file in the same folder, which then
-    replaces ``path`` (``os.replace``); on any error the temporary file is removed and ``path`` is untouched.
-
-    The file gets the permissions a plain ``open(path, "wb")`` would give (``0o666`` less the umask), and, as
-    with ``open``, a symbolic link at ``path`` is written through (its target is replaced, not the link).
-    """
-    path = os.fspath(path)
-    if os.path.islink(path):
-        path = os.path.realpath(path)
-    folder = os.path.dirname(path) or "."
-    tmp = os.path.join(folder, f".{os.path.basename(path)[:120]}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    with contextlib.suppress(OSError, AttributeError):  # make the rename itself durable where the OS allows it
-        dfd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)

@@ -25,7 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from sb3_r2.common.argtypes import non_negative_float, non_negative_int, optional_float, percentile_or_none, positive_int
-from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint, atomic_path, check_writable_folder
+from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
+from sb3_r2.common.files import atomic_path, check_writable_folder
 
 __all__ = ["add_arguments", "run"]
 

@@ -43,12 +43,12 @@ from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import DummyVecEnv
 from torch.nn import functional as F
 
+from sb3_r2.common.files import atomic_write
 from sb3_r2.common.mcts import BatchedMCTS, as_simulator, ranked_values, visit_policy
 from sb3_r2.common.ranked_reward import RankedRewardBuffer
 from sb3_r2.common.serialization import (
     FORMAT_KEY,
     FORMAT_VERSION,
-    atomic_write,
     encode_kwargs,
     read_model_zip,
     safe_custom_objects,

@@ -20,7 +20,7 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_r2.common.callbacks import StopTrainingOnTimeBudget
-from sb3_r2.envs.instances import write_json_atomic
+from sb3_r2.common.files import write_json_atomic
 
 __all__ = ["TrainingRecord", "train_for_size"]
 
