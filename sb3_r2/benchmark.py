@@ -148,7 +148,9 @@ def run_benchmark(
             r2_seconds = None
             model_opts = opts
             if opts.model is None and train_budget > 0 and n != SHIPPED_SIZE and USES_R2_MODEL & set(methods):
-                model = cell_model(out, dim, n, train_budget, train_clock, train_simulations, seed, side)
+                model = cell_model(
+                    out, dim, n, train_budget, train_clock, train_simulations, seed, side, trust_pickle=opts.trust_pickle
+                )
                 model_opts = replace(opts, model=model)
             for method in methods:
                 if dim == 3 and method in TWO_D_ONLY:
@@ -209,14 +211,36 @@ def cell_jobs(method: str, jobs: int, opts: SolveOptions) -> int:
     return max(1, min(jobs, cores // (opts.workers or cores)))
 
 
-def cell_model(out: str, dim: int, n: int, budget: float, clock: str, simulations: int, seed: int, side: int) -> str:
-    """Train (or resume, or reuse) the R2Zero model for ``dim``-D instances of ``n`` items; its path."""
+def cell_model(
+    out: str,
+    dim: int,
+    n: int,
+    budget: float,
+    clock: str,
+    simulations: int,
+    seed: int,
+    side: int,
+    *,
+    trust_pickle: bool = False,
+) -> str:
+    """Train (or resume, or reuse) the R2Zero model for ``dim``-D instances of ``n`` items; its path.
+
+    :param trust_pickle: let a checkpoint of an older version, which needs unpickling, resume (``--trust-pickle``).
+    """
     from sb3_r2.r2zero.sizes import train_for_size
 
     path = os.path.join(out, "models", f"{dim}d_{n}.zip")
     t0 = time.perf_counter()
     rec = train_for_size(
-        path, dim=dim, n_items=n, budget_s=budget, clock=clock, n_simulations=simulations, side=side, seed=seed
+        path,
+        dim=dim,
+        n_items=n,
+        budget_s=budget,
+        clock=clock,
+        n_simulations=simulations,
+        side=side,
+        seed=seed,
+        trust_pickle=trust_pickle,
     )
     if rec["budget_s"] != budget or rec["clock"] != clock:
         print(
