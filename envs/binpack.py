@@ -17,17 +17,34 @@ from gymnasium import spaces
 
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import (
+    MAX_ITEM_SIDE,
     bin_cost,
     candidate_placements,
+    check_item_sides,
     from_internal,
     ideal_cost,
+    item_volumes,
     observation_features,
     orientations,
     to_internal,
+    total_volume,
 )
 from sb3_r2.envs.instances import InstanceSet, load_instances, parse_items
 
-__all__ = ["BinPack2DEnv", "BinPack3DEnv", "BinPackEnv", "BinPackState", "MaskedDiscrete", "default_max_candidates"]
+__all__ = [
+    "MAX_CANDIDATES",
+    "MAX_ITEM_SIDE",
+    "BinPack2DEnv",
+    "BinPack3DEnv",
+    "BinPackEnv",
+    "BinPackState",
+    "MaskedDiscrete",
+    "default_max_candidates",
+    "default_side",
+]
+
+#: Largest action space ``K``: every observation holds a ``(K, 3 dim + 4)`` float32 array, 52 MB at this size.
+MAX_CANDIDATES = 1_000_000
 
 
 class MaskedDiscrete(spaces.Discrete):
@@ -59,6 +76,19 @@ def default_max_candidates(dim: int, n_items: int) -> int:
     return 32 + (8 if dim == 2 else 24) * n_items
 
 
+def default_side(dim: int, n_items: int) -> int:
+    """The paper's side 10, or the least side whose square/cube can be cut into ``n_items`` integer items
+    when 10 is too small (150 items in 2D: 13)."""
+    side = max(10, int(round(n_items ** (1.0 / dim))) - 1)
+    while side**dim < n_items:
+        side += 1
+    return side
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
 @dataclass(frozen=True)
 class _Instance:
     """Per-episode constants, shared by reference between states (never mutated)."""
@@ -73,6 +103,8 @@ class _Instance:
     ideal_cost: float
     scale: float  # side of the ideal square/cube; features are divided by it
     instance_id: str | None
+    support: bool  # the configuration of the env that made it: a state is only valid in an env of the same
+    max_candidates: int
 
 
 class BinPackState(NamedTuple):
@@ -101,14 +133,18 @@ class BinPackEnv(gym.Env):
 
     :param dim: 2 or 3. Gravity is along the last axis (y in 2D, z in 3D).
     :param n_items: items per generated instance (ignored when ``instances`` is given).
-    :param side: side of the square/cube that generated instances are cut from (appendix A).
+    :param side: side of the square/cube that generated instances are cut from (appendix A); ``n_items``
+        must be at most ``side**dim``. :meth:`sized_for` picks a large enough side.
     :param instances: cycle through these instead of generating: an :class:`InstanceSet`, a path to an
         instances file, or a list of ``(N_i, dim)`` item arrays. ``reset(options={"instance": k})`` picks
         one; ``reset(options={"items": array})`` plays any item list of at most ``n_items`` items.
     :param support: require centre-of-gravity support (sec. 3.1).
-    :param max_candidates: size ``K`` of the action space; when a state has more candidates, the ``K``
-        whose move gives the smallest bin cost are kept (ties: generation order). Default
-        :func:`default_max_candidates`.
+    :param max_candidates: size ``K`` of the action space (at most :data:`MAX_CANDIDATES`); when a state has
+        more candidates, the ``K`` whose move gives the smallest bin cost are kept (ties: generation order).
+        Default :func:`default_max_candidates`.
+
+    Item sides may be at most :data:`~sb3_r2.envs.geometry.MAX_ITEM_SIDE`. Every bad argument raises a
+    ``ValueError`` or ``TypeError`` at once.
     :param render_mode: ``"ansi"`` or ``"rgb_array"``.
     """
 
@@ -124,12 +160,14 @@ class BinPackEnv(gym.Env):
         max_candidates: int | None = None,
         render_mode: str | None = None,
     ) -> None:
-        if dim not in (2, 3):
+        if not _is_int(dim) or dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        dim = int(dim)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if not isinstance(support, (bool, np.bool_)):
+            raise TypeError(f"support must be True or False, got {support!r}")
         self.dim = dim
-        self.side = int(side)
         self.support = bool(support)
         self.render_mode = render_mode
         self._instances: InstanceSet | None = None
@@ -137,17 +175,39 @@ class BinPackEnv(gym.Env):
             if isinstance(instances, (str, os.PathLike)):
                 instances = load_instances(instances)
             elif not isinstance(instances, InstanceSet):
-                instances = InstanceSet(dim, [parse_items(np.asarray(x).tolist(), dim) for x in instances])
+                try:
+                    instances = list(instances)
+                except TypeError:
+                    raise TypeError(
+                        f"instances must be an InstanceSet, a path or a list of item arrays, got {type(instances).__name__}"
+                    ) from None
+                instances = InstanceSet(
+                    dim, [parse_items(np.asarray(x).tolist(), dim, where=f"instances[{k}]") for k, x in enumerate(instances)]
+                )
+            if len(instances) == 0:
+                raise ValueError("instances is empty: give at least one instance")
             if instances.dim != dim:
                 raise ValueError(f"instances are {instances.dim}D but the environment is {dim}D")
+            for k, items in enumerate(instances.items):
+                check_item_sides(items, f"instance {instances.ids[k]!r}")
             n_items = instances.max_items
             self._instances = instances
-        elif int(n_items) != n_items or not 1 <= n_items <= self.side**dim:
-            raise ValueError(f"n_items must be an integer in [1, side**dim], got {n_items!r}")
+        elif not _is_int(n_items) or n_items < 1:
+            raise ValueError(f"n_items must be a positive integer, got {n_items!r}")
+        if not _is_int(side) or side < 1:
+            raise ValueError(f"side must be a positive integer, got {side!r}")
+        if instances is None and n_items > side**dim:
+            raise ValueError(
+                f"n_items must be at most side**dim = {side**dim}: {n_items} items cannot be cut from a side-{side} "
+                f"{'square' if dim == 2 else 'cube'} (BinPackEnv.sized_for picks the side)"
+            )
+        self.side = int(side)
         self.n_items = int(n_items)
-        self.max_candidates = int(max_candidates) if max_candidates is not None else default_max_candidates(dim, self.n_items)
-        if self.max_candidates < 1:
-            raise ValueError(f"max_candidates must be >= 1, got {max_candidates!r}")
+        if max_candidates is None:
+            max_candidates = default_max_candidates(dim, self.n_items)
+        elif not _is_int(max_candidates) or not 1 <= max_candidates <= MAX_CANDIDATES:
+            raise ValueError(f"max_candidates must be an integer in [1, {MAX_CANDIDATES}], got {max_candidates!r}")
+        self.max_candidates = int(max_candidates)
         self._axes = [0, 1, 2] if dim == 3 else [0, 2]
         self.item_features = 3 * dim + 2
         self.action_features = 3 * dim + 4
@@ -164,6 +224,19 @@ class BinPackEnv(gym.Env):
         self.action_space = MaskedDiscrete(k, self.action_masks)
         self._next_instance = 0
         self._s: BinPackState | None = None
+        # instances already checked by set_state, by id; holding them keeps their ids from being reused
+        self._checked: dict[int, _Instance] = {}
+
+    @classmethod
+    def sized_for(cls, dim: int, n_items: int, **kwargs: Any) -> BinPackEnv:
+        """An env for instances of up to ``n_items`` items of any sides, as the solvers need: ``side`` (which only
+        generated instances use) is :func:`default_side`, so that any item count is accepted.
+
+        :param kwargs: the other arguments of :class:`BinPackEnv`.
+        """
+        if not _is_int(n_items) or n_items < 1:
+            raise ValueError(f"n_items must be a positive integer, got {n_items!r}")
+        return cls(dim=dim, n_items=n_items, side=default_side(dim, n_items), **kwargs)
 
     # ------------------------------------------------------------------ episode set-up
     def _make_instance(self, items: np.ndarray, instance_id: str | None) -> _Instance:
@@ -176,8 +249,8 @@ class BinPackEnv(gym.Env):
         keys = [tuple(sorted(it.tolist())) for it in items]
         first: dict[tuple, int] = {}
         cls = np.array([first.setdefault(key, len(first)) for key in keys], dtype=np.int64)
-        vol = np.prod(items, axis=1).astype(np.float64)
-        total = float(vol.sum())
+        vol = item_volumes(items)  # float64: the int64 product overflows from sides of about 2.1e6 in 3D
+        total = total_volume(items)  # exact, so that a perfect square/cube scores exactly 1.0
         return _Instance(
             items=items,
             dims_sorted=-np.sort(-items, axis=1).astype(np.float64),
@@ -185,10 +258,12 @@ class BinPackEnv(gym.Env):
             o_item=np.array(o_item, dtype=np.int64),
             cls=cls,
             volumes=vol,
-            total_volume=total,
+            total_volume=float(total),
             ideal_cost=ideal_cost(total, self.dim),
-            scale=total ** (1.0 / self.dim),
+            scale=float(total) ** (1.0 / self.dim),
             instance_id=instance_id,
+            support=self.support,
+            max_candidates=self.max_candidates,
         )
 
     def _cost(self, ext3: np.ndarray) -> np.ndarray:
@@ -221,14 +296,25 @@ class BinPackEnv(gym.Env):
         super().reset(seed=seed)
         options = options or {}
         instance_id = None
+        if not isinstance(options, dict):
+            raise TypeError(f"options must be a dict, got {type(options).__name__}")
         if "items" in options:
             items = parse_items(np.asarray(options["items"]).tolist(), self.dim, where="options['items']")
+            check_item_sides(items, "options['items']")
             if len(items) > self.n_items:
                 raise ValueError(f"options['items'] has {len(items)} items, the environment holds at most {self.n_items}")
         elif self._instances is not None:
-            k = int(options.get("instance", self._next_instance)) % len(self._instances)
+            if "instance" in options:
+                k = options["instance"]
+                if not _is_int(k) or not 0 <= k < len(self._instances):
+                    raise ValueError(f"options['instance'] must be an integer in [0, {len(self._instances)}), got {k!r}")
+                k = int(k)
+            else:
+                k = self._next_instance % len(self._instances)
             self._next_instance = k + 1
             items, instance_id = self._instances.items[k], self._instances.ids[k]
+        elif "instance" in options:
+            raise ValueError("options['instance'] needs an environment built with instances=...")
         else:
             items = generate(self.dim, self.n_items, self.side, self.np_random)
         inst = self._make_instance(items, instance_id)
@@ -256,10 +342,76 @@ class BinPackEnv(gym.Env):
         return self._s
 
     def set_state(self, state: BinPackState) -> None:
-        """Restore a snapshot from :meth:`get_state` (of this or any env of the same configuration)."""
+        """Restore a snapshot from :meth:`get_state` (of this or any env of the same configuration).
+
+        :raises TypeError: not a :class:`BinPackState`.
+        :raises ValueError: a state of another configuration (dimension, more items than ``n_items``,
+            support, ``max_candidates``) or with inconsistent arrays.
+        """
+        self._check_state(state)
+        self._s = state
+
+    def _check_state(self, state: Any) -> None:
+        """Everything the kernels and ``step`` rely on, in O(1) per state (the search sets states all the
+        time); the instance's tables are checked once per instance."""
         if not isinstance(state, BinPackState):
             raise TypeError(f"expected a BinPackState, got {type(state).__name__}")
-        self._s = state
+        inst = state.inst
+        if self._checked.get(id(inst)) is not inst:
+            self._check_instance(inst)
+            if len(self._checked) >= 64:
+                self._checked.pop(next(iter(self._checked)))
+            self._checked[id(inst)] = inst
+        n = len(inst.items)
+        t = state.t
+        if not _is_int(t) or not 0 <= t <= n:
+            raise ValueError(f"state: step t={t!r} is not an integer in [0, {n}]")
+        m = _shape(state.cand_row, np.int64, None)
+        if m is None:
+            raise ValueError("state: cand_row must be a 1-D int64 array")
+        for name, want, dtype in (
+            ("placed", (n,), np.bool_),
+            ("pos", (n, 3), np.int64),
+            ("size", (n, 3), np.int64),
+            ("order", (n,), np.int64),
+            ("extents", (3,), np.int64),
+            ("cand_pos", (m, 3), np.int64),
+            ("cand_ext", (m, 3), np.int64),
+        ):
+            if _shape(getattr(state, name), dtype, len(want)) != want:
+                raise ValueError(f"state: {name} must be a {np.dtype(dtype)} array of shape {want}")
+        if m > self.max_candidates:
+            raise ValueError(f"state: {m} candidates, more than this env's max_candidates={self.max_candidates}")
+        if (m == 0) != (t == n):
+            raise ValueError(f"state: {m} candidates at step {t} of {n}")
+
+    def _check_instance(self, inst: Any) -> None:
+        if not isinstance(inst, _Instance):
+            raise TypeError(f"state: expected the env's instance record, got {type(inst).__name__}")
+        items = inst.items
+        if not isinstance(items, np.ndarray) or items.ndim != 2 or items.shape[1] != self.dim:
+            got = f"{items.shape[1]}D items" if isinstance(items, np.ndarray) and items.ndim == 2 else "malformed items"
+            raise ValueError(f"state: this env is {self.dim}D, the state has {got}")
+        n = len(items)
+        if not 1 <= n <= self.n_items:
+            raise ValueError(f"state: {n} items, this env holds 1 to {self.n_items}")
+        if inst.support is not self.support:
+            raise ValueError(f"state: made with support={inst.support}, this env has support={self.support}")
+        if inst.max_candidates != self.max_candidates:
+            raise ValueError(f"state: made with max_candidates={inst.max_candidates}, this env has {self.max_candidates}")
+        r = _shape(inst.o_item, np.int64, None)
+        for name, want, dtype in (
+            ("dims_sorted", (n, self.dim), np.float64),
+            ("o_size", (r, 3), np.int64),
+            ("cls", (n,), np.int64),
+            ("volumes", (n,), np.float64),
+        ):
+            if _shape(getattr(inst, name), dtype, len(want)) != want:
+                raise ValueError(f"state: instance {name} must be a {np.dtype(dtype)} array of shape {want}")
+        if r and (inst.o_item.min() < 0 or inst.o_item.max() >= n or inst.o_size.min() <= 0):
+            raise ValueError("state: instance orientation table out of range")
+        if n and (inst.cls.min() < 0 or inst.cls.max() >= n):
+            raise ValueError("state: instance shape classes out of range")
 
     def random_playout(self, state: BinPackState, rng: np.random.Generator) -> float:
         """Play uniformly random legal moves from ``state`` to the end and return the reward still to come.
@@ -269,6 +421,7 @@ class BinPackEnv(gym.Env):
         a copy of the env, without building states and observations that a roll-out never looks at. The
         env's own state is left unchanged.
         """
+        self._check_state(state)
         inst, n = state.inst, len(state.inst.items)
         if state.t >= n:
             return 0.0
@@ -294,7 +447,8 @@ class BinPackEnv(gym.Env):
     def observe(self) -> dict[str, np.ndarray]:
         """Observation of the current state (what ``reset``/``step`` return)."""
         s = self._s
-        assert s is not None
+        if s is None:
+            raise RuntimeError("call reset() before observe()")
         inst = s.inst
         items, actions = observation_features(
             inst.dims_sorted,
@@ -410,6 +564,14 @@ class BinPackEnv(gym.Env):
         if self.render_mode == "ansi":
             return render_ansi(pos[placed], size[placed], np.flatnonzero(placed))
         return render_rgb(pos[placed], size[placed], np.flatnonzero(placed))
+
+
+def _shape(a: Any, dtype: type, ndim: int | None) -> Any:
+    """``a.shape`` (``a.shape[0]`` when ``ndim`` is None, for a 1-D array) if ``a`` is an ndarray of
+    ``dtype`` with ``ndim`` (or 1) dimensions, else ``None``."""
+    if not isinstance(a, np.ndarray) or a.dtype != dtype or a.ndim != (ndim or 1):
+        return None
+    return a.shape[0] if ndim is None else a.shape
 
 
 class BinPack2DEnv(BinPackEnv):

@@ -27,19 +27,31 @@ If rule 4 leaves nothing (rare), rule 4 is dropped for that state, so an episode
 from __future__ import annotations
 
 import itertools
+import math
 
 import numba as nb
 import numpy as np
 
 __all__ = [
+    "MAX_ITEM_SIDE",
     "bin_cost",
     "candidate_placements",
+    "check_item_sides",
     "check_packing",
-    "observation_features",
     "ideal_cost",
+    "item_volumes",
+    "observation_features",
     "orientations",
+    "packing_cost",
     "packing_reward",
+    "total_volume",
 ]
+
+#: Largest item side the environment and the solvers accept. Far beyond any benchmark (side 10 to 20),
+#: it keeps every quantity exact and in range: a 3D volume (at most 10**15) is exact in float64 (below
+#: 2**53), and coordinates, sums of sides and costs stay far from the int64 limit for any practical item
+#: count. Instance files are checked against the same bound.
+MAX_ITEM_SIDE = 100_000
 
 
 def orientations(dims: np.ndarray) -> np.ndarray:
@@ -77,6 +89,34 @@ def from_internal(a: np.ndarray, dim: int) -> np.ndarray:
     return a if dim == 3 else a[..., [0, 2]]
 
 
+def check_item_sides(items: np.ndarray, where: str = "items") -> None:
+    """Raise ``ValueError`` naming ``where`` if some item side exceeds :data:`MAX_ITEM_SIDE`.
+
+    :param items: item dimensions, shape ``(N, dim)``.
+    """
+    items = np.asarray(items)
+    if items.size and int(items.max()) > MAX_ITEM_SIDE:
+        k = int(np.argmax(items.max(axis=1)))
+        raise ValueError(
+            f"{where}: item {k} has a side of {int(items[k].max())}, above the largest supported side {MAX_ITEM_SIDE}"
+        )
+
+
+def item_volumes(items: np.ndarray) -> np.ndarray:
+    """Area/volume of every item in float64 (exact for sides up to :data:`MAX_ITEM_SIDE`; the int64 product
+    overflows silently from sides of about ``2.1e6`` in 3D).
+
+    :param items: item dimensions, shape ``(N, dim)``.
+    :return: shape ``(N,)`` float64.
+    """
+    return np.prod(np.asarray(items, dtype=np.float64), axis=1)
+
+
+def total_volume(items: np.ndarray) -> int:
+    """Total area/volume of the items as an exact Python int (no int64 overflow, no float rounding)."""
+    return sum(math.prod(int(v) for v in it) for it in np.asarray(items).tolist())
+
+
 def bin_cost(extents: np.ndarray) -> np.ndarray:
     """Cost ``C`` of the minimal bin (sec. 3.2): ``W + H`` in 2D, ``LW + WH + LH`` in 3D.
 
@@ -89,11 +129,36 @@ def bin_cost(extents: np.ndarray) -> np.ndarray:
     return e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 0] * e[..., 2]
 
 
+def packing_cost(positions: np.ndarray, sizes: np.ndarray) -> float:
+    """Cost ``C`` (:func:`bin_cost`) of the minimal bin around a packing, in float64.
+
+    :param positions: corners, shape ``(N, dim)``.
+    :param sizes: rotated sizes, shape ``(N, dim)``.
+    """
+    far = np.asarray(positions, dtype=np.int64) + np.asarray(sizes, dtype=np.int64)
+    return float(bin_cost(far.max(axis=0)))
+
+
 def ideal_cost(total_volume: float, dim: int) -> float:
-    """Cost ``C*`` of the ideal square/cube whose area/volume equals ``total_volume``."""
+    """Cost ``C*`` of the ideal square/cube whose area/volume equals ``total_volume``.
+
+    :param total_volume: a non-negative area/volume; pass an exact int (:func:`total_volume`) for large
+        instances, so that perfect squares/cubes are recognised exactly.
+    :raises ValueError: a negative or non-finite volume (which an overflowed product would be).
+    """
+    if not total_volume >= 0 or not (isinstance(total_volume, int) or math.isfinite(total_volume)):
+        raise ValueError(f"total volume must be finite and non-negative, got {total_volume!r}")
     side = float(total_volume) ** (1.0 / dim)
-    if round(side) ** dim == total_volume:
-        side = float(round(side))  # exact for perfect squares/cubes, so an optimal packing scores exactly 1.0
+    # exact for perfect squares/cubes, so an optimal packing scores exactly 1.0
+    root = round(side)
+    if isinstance(total_volume, (int, np.integer)):
+        v = int(total_volume)  # the float root may be off by one beyond 2**53
+        while root > 0 and root**dim > v:
+            root -= 1
+        while (root + 1) ** dim <= v:
+            root += 1
+    if root**dim == total_volume:
+        side = float(root)
     return 2.0 * side if dim == 2 else 3.0 * side * side
 
 
@@ -107,7 +172,7 @@ def packing_reward(items: np.ndarray, positions: np.ndarray, sizes: np.ndarray) 
     items = np.asarray(items, dtype=np.int64)
     dim = items.shape[1]
     extents = (np.asarray(positions, dtype=np.int64) + np.asarray(sizes, dtype=np.int64)).max(axis=0)
-    return float(ideal_cost(float(np.prod(items, axis=1).sum()), dim) / bin_cost(extents))
+    return float(ideal_cost(total_volume(items), dim) / bin_cost(extents))
 
 
 def check_packing(items: np.ndarray, positions: np.ndarray, sizes: np.ndarray, *, support: bool = True) -> list[str]:
@@ -163,6 +228,25 @@ def check_packing(items: np.ndarray, positions: np.ndarray, sizes: np.ndarray, *
 @nb.njit(cache=True, nogil=True)
 def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, flat):  # pragma: no cover - compiled
     n = pos.shape[0]
+    # Every index below is checked here once, so that no input, however inconsistent, makes the kernel
+    # read or write outside its arrays (numba does not bounds-check); the loops cost O(N + R).
+    if pos.shape[1] != 3 or size.shape[0] != n or size.shape[1] != 3 or placed.shape[0] != n or cls.shape[0] != n:
+        raise ValueError("candidate kernel: pos, size (N, 3), placed and cls (N,) disagree in shape")
+    if o_size.shape[1] != 3 or o_item.shape[0] != o_size.shape[0]:
+        raise ValueError("candidate kernel: o_size must be (R, 3) and o_item (R,)")
+    for i in range(n):
+        if cls[i] < 0 or cls[i] >= n:
+            raise ValueError("candidate kernel: a shape class is outside [0, N)")
+        if placed[i]:
+            for a in range(3):
+                if pos[i, a] < 0 or size[i, a] <= 0:
+                    raise ValueError("candidate kernel: a placed item has a negative position or a non-positive size")
+    for r in range(o_size.shape[0]):
+        if o_item[r] < 0 or o_item[r] >= n:
+            raise ValueError("candidate kernel: an orientation row names an item outside [0, N)")
+        for a in range(3):
+            if o_size[r, a] <= 0:
+                raise ValueError("candidate kernel: an orientation has a non-positive size")
     rep = np.zeros(n, np.bool_)
     seen = np.zeros(n, np.bool_)
     for i in range(n):
@@ -208,40 +292,46 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
             if phi[k, 0] == xs[xi]:
                 t_idx[xi, t_cnt[xi]] = k
                 t_cnt[xi] += 1
-    amax = 0
-    for r in range(n_rows):
-        amax = max(amax, o_size[r, 0])
-    l_cnt = np.full((amax + 1, nx), -1, np.int64)
-    l_idx = np.empty((amax + 1, nx, p), np.int64)
-    # yface[y]: some item of ``lx`` ends at y, which y tightness needs (off y = 0): other y are skipped unchecked
-    yface = np.zeros(ys[-1] + 1, np.bool_)
-    skip_y = strict and ys.shape[0] > 1
+    # the lists are kept per distinct x extent (index ``ai``), never per extent value, so that memory does not
+    # grow with the coordinates
+    a_vals = np.unique(o_size[:, 0])
+    a_idx = np.searchsorted(a_vals, o_size[:, 0])
+    l_cnt = np.full((a_vals.shape[0], nx), -1, np.int64)
+    l_idx = np.empty((a_vals.shape[0], nx, p), np.int64)
+    # yface[yi]: some item of ``lx`` ends at ys[yi], which y tightness needs (off y = 0): other y are skipped
+    # unchecked. ``ys`` holds every far y face when it has more than one value (then the instance is not flat)
+    ny = ys.shape[0]
+    yface = np.zeros(ny, np.bool_)
+    y_at = np.searchsorted(ys, phi[:, 1])
+    skip_y = strict and ny > 1
     m = 0
     for r in range(n_rows):
         it = o_item[r]
         if placed[it] or not rep[it]:
             continue
         a = o_size[r, 0]
+        ai = a_idx[r]
         b = o_size[r, 1]
         c = o_size[r, 2]
         for xi in range(nx):
             x = xs[xi]
-            if l_cnt[a, xi] < 0:
+            if l_cnt[ai, xi] < 0:
                 q = 0
                 for k in range(p):
                     if x < phi[k, 0] and plo[k, 0] < x + a:
-                        l_idx[a, xi, q] = k
+                        l_idx[ai, xi, q] = k
                         q += 1
-                l_cnt[a, xi] = q
-            q = l_cnt[a, xi]
-            lx = l_idx[a, xi]
+                l_cnt[ai, xi] = q
+            q = l_cnt[ai, xi]
+            lx = l_idx[ai, xi]
             nt = t_cnt[xi]
             txl = t_idx[xi]
             if skip_y:
                 for u in range(q):
-                    yface[phi[lx[u], 1]] = True
-            for y in ys:
-                if skip_y and y != 0 and not yface[y]:
+                    yface[y_at[lx[u]]] = True
+            for yi in range(ny):
+                y = ys[yi]
+                if skip_y and y != 0 and not yface[yi]:
                     continue
                 z = 0
                 for u in range(q):
@@ -291,7 +381,7 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
                 m += 1
             if skip_y:
                 for u in range(q):
-                    yface[phi[lx[u], 1]] = False
+                    yface[y_at[lx[u]]] = False
     return out_row[:m], out_pos[:m]
 
 
@@ -317,6 +407,25 @@ def _features_kernel(
 ):  # pragma: no cover - compiled
     n = dims_sorted.shape[0]
     d = dim
+    m = cand_row.shape[0]
+    # Every index below is checked here once, so that no input, however inconsistent, makes the kernel
+    # read or write outside its arrays (numba does not bounds-check); the loop costs O(M).
+    if d != 2 and d != 3:
+        raise ValueError("features kernel: dim must be 2 or 3")
+    if n > n_slots or m > k_slots:
+        raise ValueError("features kernel: more items or candidates than observation slots")
+    if dims_sorted.shape[1] != d or placed.shape[0] != n or volumes.shape[0] != n:
+        raise ValueError("features kernel: dims_sorted (N, dim), placed and volumes (N,) disagree in shape")
+    if pos.shape[0] != n or pos.shape[1] != 3 or size.shape[0] != n or size.shape[1] != 3:
+        raise ValueError("features kernel: pos and size must be (N, 3)")
+    if cand_pos.shape[0] != m or cand_pos.shape[1] != 3 or cand_ext.shape[0] != m or cand_ext.shape[1] != 3:
+        raise ValueError("features kernel: cand_pos and cand_ext must be (M, 3)")
+    if o_size.shape[1] != 3 or o_item.shape[0] != o_size.shape[0]:
+        raise ValueError("features kernel: o_size must be (R, 3) and o_item (R,)")
+    for j in range(m):
+        r = cand_row[j]
+        if r < 0 or r >= o_size.shape[0] or o_item[r] < 0 or o_item[r] >= n:
+            raise ValueError("features kernel: a candidate names an orientation row or item out of range")
     inv = 1.0 / scale
     ax = np.array([0, 2, 2]) if d == 2 else np.array([0, 1, 2])
     items = np.zeros((n_slots, 3 * d + 2), np.float32)
@@ -327,7 +436,6 @@ def _features_kernel(
             items[i, 2 * d + 2 + a] = size[i, ax[a]] * inv
         items[i, d] = 1.0
         items[i, d + 1] = 1.0 if placed[i] else 0.0
-    m = cand_row.shape[0]
     actions = np.zeros((k_slots, 3 * d + 4), np.float32)
     c_unit = 2.0 if d == 2 else 3.0
     for j in range(m):

@@ -14,6 +14,12 @@ __all__ = ["item_colour", "render_ansi", "render_rgb"]
 _GLYPHS = string.ascii_uppercase + string.ascii_lowercase + string.digits
 
 
+#: largest text picture, in cells of the bin (all layers together)
+MAX_ANSI_CELLS = 200_000
+#: longest side of an RGB picture, in pixels (about)
+MAX_PIXELS = 2048
+
+
 def item_colour(i: int) -> np.ndarray:
     """A stable, distinct RGB colour per item index (golden-ratio hue walk)."""
     h = (i * 0.618033988749895) % 1.0
@@ -24,11 +30,17 @@ def item_colour(i: int) -> np.ndarray:
 
 
 def render_ansi(pos: np.ndarray, size: np.ndarray, ids: np.ndarray) -> str:
-    """Text picture: one glyph per item; 2D is drawn with y up, 3D as one x-y grid per z layer."""
+    """Text picture: one glyph per item; 2D is drawn with y up, 3D as one x-y grid per z layer.
+
+    A bin of more than :data:`MAX_ANSI_CELLS` cells is not drawn (only its extents are), since the
+    picture grows with the coordinates.
+    """
     dim = pos.shape[1] if len(pos) else 2
     if len(pos) == 0:
         return "(empty bin)\n"
     ext = (pos + size).max(axis=0)
+    if int(np.prod(ext.astype(np.float64))) > MAX_ANSI_CELLS:
+        return f"bin {' x '.join(str(int(e)) for e in ext)} ({len(pos)} items; too large to draw as text)\n"
     glyph = [_GLYPHS[i % len(_GLYPHS)] for i in ids]
     if dim == 2:
         grid = np.full((ext[1], ext[0]), ".", dtype="<U1")
@@ -76,9 +88,22 @@ def _draw_outline(img: np.ndarray, poly: np.ndarray) -> None:
 
 
 def render_rgb(pos: np.ndarray, size: np.ndarray, ids: np.ndarray, *, cell: int = 24) -> np.ndarray:
-    """RGB picture, shape ``(H, W, 3)`` uint8: rectangles in 2D, isometric boxes in 3D."""
+    """RGB picture, shape ``(H, W, 3)`` uint8: rectangles in 2D, isometric boxes in 3D.
+
+    :param cell: pixels per unit length, reduced (to a fraction, for large coordinates) so that no side
+        of the picture exceeds about :data:`MAX_PIXELS`.
+    """
     dim = pos.shape[1] if len(pos) else 2
     ext = (pos + size).max(axis=0) if len(pos) else np.ones(dim, int)
+    longest = float(ext.max()) * (2.0 if dim == 3 else 1.0)  # the isometric view spans about x + y
+    if longest * cell > MAX_PIXELS:
+        cell = MAX_PIXELS / longest
+        if dim == 2:
+            # integer pixel coordinates: scale the packing instead (edges may merge, nothing is allocated)
+            lo = np.floor(pos * cell).astype(np.int64)
+            hi = np.maximum(lo + 1, np.floor((pos + size) * cell).astype(np.int64))
+            pos, size, cell = lo, hi - lo, 1
+            ext = (pos + size).max(axis=0)
     if dim == 2:
         w, h = int(ext[0]) * cell + 2, int(ext[1]) * cell + 2
         img = np.full((h, w, 3), 255, np.uint8)
