@@ -71,7 +71,15 @@ import numpy as np
 from ortools.sat.python import cp_model
 
 from sb3_r2.baselines import SolveOptions, SolveResult
-from sb3_r2.envs.geometry import bin_cost, check_packing, orientations
+from sb3_r2.envs.geometry import (
+    bin_cost,
+    check_item_sides,
+    check_packing,
+    item_volumes,
+    orientations,
+    packing_cost,
+    total_volume,
+)
 
 __all__ = ["DEFAULT_TIME_LIMIT", "cost_lower_bound", "solve", "solve_cpsat"]
 
@@ -82,6 +90,13 @@ FIXED_BIN_SHARE = 0.25  # 3D: share of the time limit, at most, for the least-co
 LADDER_START = 0.25  # 3D: share for a roomy bin's first packing
 LADDER_STEP = 0.1  # 3D: share for each cheaper bin after it
 LADDER_END = 0.85  # 3D: the bin enumeration ends by this share; the optimisation model has the rest
+# Enumerations whose size grows with the coordinates (not with the item count) are bounded, so that large
+# sides cost neither memory nor time: past these sizes the bounds fall back to closed forms (valid, looser)
+# and the 3D bin enumeration is skipped. Instances cut from a side-10 cube stay far below them.
+MAX_EXTENT_RANGE = 2000  # extents enumerated per axis by _feasible_extents (3D: squared; 2D: this x 1000)
+MAX_BIN_STEPS = 1_000_000  # (e0, e1) pairs and bins visited by _bins
+
+_cost = packing_cost  # the name this module used for it before it became one function in geometry
 
 
 def _feasible_extents(items: np.ndarray, ub_cost: float | None = None) -> tuple[int, int, int]:
@@ -93,11 +108,12 @@ def _feasible_extents(items: np.ndarray, ub_cost: float | None = None) -> tuple[
     in the extents, so one range serves every axis.
 
     :return: ``(least cost, least extent, greatest extent)``; when no bin qualifies, the least cost
-        exceeds ``ub_cost``.
+        exceeds ``ub_cost``. When the extents span more than :data:`MAX_EXTENT_RANGE` values (large
+        sides), a closed-form lower bound on the least cost and ``[lo, hi]`` instead (valid, looser).
     """
     items = np.asarray(items, dtype=np.int64)
     dim = items.shape[1]
-    vol = int(np.prod(items, axis=1).sum())
+    vol = total_volume(items)
     lo = int(items.min(axis=1).max())
     if ub_cost is None:
         side = max(lo, math.isqrt(vol) if dim == 2 else round(vol ** (1 / 3)))
@@ -107,6 +123,11 @@ def _feasible_extents(items: np.ndarray, ub_cost: float | None = None) -> tuple[
     ub = math.floor(ub_cost + 1e-9)
     # an extent beyond hi costs more than ub even with the others at their least
     hi = max(lo, ub - lo if dim == 2 else (ub - lo * lo) // (2 * lo))
+    if hi - lo >= MAX_EXTENT_RANGE * (1000 if dim == 2 else 1):
+        # the real minimum over all bins of area/volume at least ``vol`` (2 sqrt(V), 3 V^(2/3)) bounds the
+        # least integer cost from below; [lo, hi] bounds every extent
+        least = math.floor((2.0 * math.sqrt(vol) if dim == 2 else 3.0 * vol ** (2.0 / 3.0)) * (1.0 - 1e-12))
+        return max(least, dim * lo ** (dim - 1)), lo, hi
     e = np.arange(lo, hi + 1, dtype=np.int64)
     if dim == 2:
         other = np.maximum(lo, -(-vol // e))  # least other extent for each extent e
@@ -211,7 +232,7 @@ def _build(
         if redundant:
             area = m.new_int_var(int(lb_e[0] * lb_e[1]), ub_e[0] * ub_e[1], "area")
             m.add_multiplication_equality(area, [ext[0], ext[1]])
-            m.add(area >= int(np.prod(items, axis=1).sum()))
+            m.add(area >= total_volume(items))
             mdl.volume = area
     else:
         for a, b in ((0, 1), (1, 2), (0, 2)):
@@ -219,10 +240,11 @@ def _build(
             m.add_multiplication_equality(p, [ext[a], ext[b]])
             mdl.products.append((p, a, b))
         cost = sum(p for p, _, _ in mdl.products)
-        if redundant:
-            vol = m.new_int_var(int(np.prod(lb_e)), int(np.prod(ub_e)), "vol")
+        # (a volume beyond int64, from sides near MAX_ITEM_SIDE, would make the model invalid)
+        if redundant and math.prod(ub_e) < 2**62:
+            vol = m.new_int_var(math.prod(int(v) for v in lb_e), math.prod(ub_e), "vol")
             m.add_multiplication_equality(vol, [mdl.products[0][0], ext[2]])
-            m.add(vol >= int(np.prod(items, axis=1).sum()))
+            m.add(vol >= total_volume(items))
             mdl.volume = vol
     m.add(cost <= ub_cost)
     m.add(cost >= lb_cost)
@@ -263,7 +285,7 @@ def _build(
         )
 
     if symmetry:
-        k = int(np.argmax(np.prod(items, axis=1)))
+        k = int(np.argmax(item_volumes(items)))
         mdl.anchor = k
         for a in range(g):
             m.add(2 * pos[k][a] + size[k][a] <= ext[a])
@@ -362,19 +384,26 @@ def _bins(items: np.ndarray, support: bool, ub_cost: int) -> list[tuple[int, int
     items' total. Extents are listed with ``L >= W`` (the horizontal axes may be swapped), and without
     support also ``W >= H`` (then every axis permutation is a symmetry); 3D only.
 
-    :return: ``(cost, volume, extents)`` sorted by cost, then by volume (roomiest first).
+    :return: ``(cost, volume, extents)`` sorted by cost, then by volume (roomiest first); empty when
+        there are more than :data:`MAX_BIN_STEPS` to visit.
     """
     items = np.asarray(items, dtype=np.int64)
-    vol = int(np.prod(items, axis=1).sum())
+    vol = total_volume(items)
     least, lo, hi = _feasible_extents(items, ub_cost)
     out: list[tuple[int, int, tuple[int, ...]]] = []
     if least > ub_cost:
         return out
+    if (hi - lo + 1) * (hi - lo + 2) // 2 > MAX_BIN_STEPS:
+        return []  # too many bins to enumerate (large sides): the optimisation model alone
+    steps = 0
     for e0 in range(lo, hi + 1):
         for e1 in range(lo, e0 + 1):
             ab, ss = e0 * e1, e0 + e1
             c_lo = max(lo, -(-vol // ab))
             c_hi = min(hi, (ub_cost - ab) // ss, e1 if not support else hi)
+            steps += 1 + max(0, c_hi - c_lo + 1)
+            if steps > MAX_BIN_STEPS:
+                return []  # too many bins to enumerate (large sides): the optimisation model alone
             for e2 in range(c_lo, c_hi + 1):
                 out.append((ab + ss * e2, ab * e2, (e0, e1, e2)))
     out.sort(key=lambda t: (t[0], -t[1], t[2]))
@@ -459,7 +488,7 @@ def _build_fixed(items: np.ndarray, ext: tuple[int, ...], support: bool, *, symm
         _add_support(m, pos, size, sep, lambda i, j: int(least[i][g] + least[j][g]) > E[g])
     if symmetry:  # mirror images along the free axes, and permutations of free axes of equal extent
         free = list(range(g)) if support else list(range(dim))
-        k = int(np.argmax(np.prod(items, axis=1)))
+        k = int(np.argmax(item_volumes(items)))
         centre = [2 * pos[k][a] + size[k][a] for a in range(dim)]
         for a in free:
             m.add(centre[a] <= E[a])
@@ -514,7 +543,7 @@ def _hint(mdl: _Model, positions: np.ndarray, sizes: np.ndarray) -> None:
     for p, a, b in mdl.products:
         m.add_hint(p, int(e[a] * e[b]))
     if mdl.volume is not None:
-        m.add_hint(mdl.volume, int(np.prod(e)))
+        m.add_hint(mdl.volume, math.prod(int(v) for v in e))
     for i, f in mdl.floor.items():
         m.add_hint(f, int(lo[i, g] == 0))
     for (i, j), s in mdl.rests.items():
@@ -531,9 +560,6 @@ def _read(mdl: _Model, solver: cp_model.CpSolver) -> tuple[np.ndarray, np.ndarra
     siz = np.array([[solver.value(mdl.size_expr(i, a)) for a in range(mdl.dim)] for i in range(n)], dtype=np.int64)
     return pos, siz
 
-
-def _cost(positions: np.ndarray, sizes: np.ndarray) -> float:
-    return float(bin_cost((np.asarray(positions) + np.asarray(sizes)).max(axis=0)))
 
 
 def solve_cpsat(
@@ -575,6 +601,7 @@ def solve_cpsat(
         raise ValueError(f"items must have shape (N, {dim}) with N >= 1 and dim 2 or 3, got {items.shape} and dim {dim!r}")
     if (items <= 0).any():
         raise ValueError("item sizes must be positive")
+    check_item_sides(items)
     workers = int(workers) if workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -595,7 +622,7 @@ def solve_cpsat(
         r = lego.solve(items, dim, SolveOptions(support=support))
         fallback = (np.asarray(r.positions, dtype=np.int64), np.asarray(r.sizes, dtype=np.int64))
     # Every cost is an integer, so a fractional bound rounds down.
-    ub_cost = int(round(_cost(*fallback)))
+    ub_cost = int(round(packing_cost(*fallback)))
     if upper_bound is not None:
         ub_cost = min(ub_cost, math.floor(upper_bound + 1e-9))
 
@@ -614,7 +641,7 @@ def solve_cpsat(
     lb_cost = 0
     best: tuple[np.ndarray, np.ndarray] | None = None  # the cheapest packing a fixed-bin model found
     if dim == 3:
-        best_cost = int(round(_cost(*fallback)))
+        best_cost = int(round(packing_cost(*fallback)))
         bins = _bins(items, support, min(ub_cost, best_cost - 1))
         proved: set[tuple[int, ...]] = set()  # bins proved unable to hold the items
         tried: set[tuple[int, ...]] = set()
@@ -638,7 +665,7 @@ def solve_cpsat(
                 return False
             pos = np.array([[solver.value(v) for v in fx.pos[i]] for i in range(n)], dtype=np.int64)
             siz = np.array([[solver.value(v) for v in fx.size[i]] for i in range(n)], dtype=np.int64)
-            best, best_cost = (pos, siz), int(round(_cost(pos, siz)))
+            best, best_cost = (pos, siz), int(round(packing_cost(pos, siz)))
             return True
 
         def run_until(deadline: float, todo: list[tuple[int, ...]], per_bin: float, stop: bool) -> None:
@@ -652,7 +679,7 @@ def solve_cpsat(
                     return
 
         if bins:
-            vol = int(np.prod(items, axis=1).sum())
+            vol = total_volume(items)
             # 0. a packing in hand first, in a bin with 60 % spare volume (skipped when the hint is cheaper):
             #    at 30-50 items neither near-full bins nor the optimisation model find one in a few seconds,
             #    while such a roomy bin takes 0.1-2.5 s, so short (equal-time) limits still get a result
@@ -684,7 +711,7 @@ def solve_cpsat(
                 extra.update(
                     optimal=True,
                     status="OPTIMAL",
-                    objective=_cost(*best),
+                    objective=packing_cost(*best),
                     bound=float(best_cost),
                     feasible=True,
                     source="cpsat",
@@ -697,7 +724,7 @@ def solve_cpsat(
     mdl = _build(items, support, ub_cost, lb_cost=lb_cost)
     if best is not None:
         _hint(mdl, *best)
-    elif _cost(*fallback) <= ub_cost and (hint is not None or dim == 3):
+    elif packing_cost(*fallback) <= ub_cost and (hint is not None or dim == 3):
         _hint(mdl, *fallback)
     solver = _solver(time_limit - (time.perf_counter() - t0))
     status = solver.solve(mdl.model)
@@ -707,14 +734,14 @@ def solve_cpsat(
     extra.update(optimal=status == cp_model.OPTIMAL, status=solver.status_name(status), phase="optimisation")
     if found:
         pos, siz = _read(mdl, solver)
-        extra.update(objective=_cost(pos, siz), bound=float(solver.best_objective_bound), feasible=True, source="cpsat")
-        if best is not None and _cost(*best) < extra["objective"]:  # never worse than a fixed-bin packing
+        extra.update(objective=packing_cost(pos, siz), bound=float(solver.best_objective_bound), feasible=True, source="cpsat")
+        if best is not None and packing_cost(*best) < extra["objective"]:  # never worse than a fixed-bin packing
             pos, siz = best
-            extra.update(objective=_cost(pos, siz), phase="fixed-bin")
+            extra.update(objective=packing_cost(pos, siz), phase="fixed-bin")
     elif best is not None:  # the optimisation model ran out of time before reading its hint back
         pos, siz = best
-        extra.update(optimal=False, status="FEASIBLE", objective=_cost(pos, siz), bound=float(lb_cost), phase="fixed-bin")
-        extra.update(feasible=True, source="cpsat")
+        extra.update(optimal=False, status="FEASIBLE", objective=packing_cost(pos, siz), bound=float(lb_cost))
+        extra.update(phase="fixed-bin", feasible=True, source="cpsat")
     else:
         pos, siz = fallback
         source = "hint" if hint is not None else "lego-fallback"

@@ -24,27 +24,38 @@ bin packing"), adapted to an open bin whose cost ``C`` is minimised and to gravi
 - *Lego floor.* The Lego packing of :mod:`sb3_r2.baselines.lego` is one more candidate (``extra["lego"]``,
   default on), so ``ep`` is never worse than Lego on any instance by construction.
 
-``opts.time_limit`` (default: none) is checked between starts and between items; the first start
-always completes. Move generation and the point update are numba kernels (cached on disk, like the
-env's), which made beam search about 7x faster than the numpy version it replaced.
+``opts.time_limit`` (default: none) is checked between starts and between items; the starts stop at
+``1 - LEGO_SHARE`` of it, so that the Lego floor has the rest (within a time limit the floor is dropped
+if it does not finish in time). When the time runs out during the first start, the items not yet placed
+go on the floor in a row beyond the bin (``extra["timed_out"]``), so even a huge instance ends on time
+with a feasible packing. A progress bar on stderr counts the items of each start when
+``opts.extra["progress"]`` is true, and by default on a terminal for :data:`PROGRESS_MIN_ITEMS` items or
+more. Move generation and the point update are numba kernels (cached on disk, like the env's), which
+made beam search about 7x faster than the numpy version it replaced.
 
 ``ep-cpsat`` hands the ``ep`` packing to CP-SAT as a hint and an upper bound.
 """
 
 from __future__ import annotations
 
+import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions, SolveResult
-from sb3_r2.envs.geometry import bin_cost, orientations
+from sb3_r2.envs.geometry import bin_cost, check_item_sides, orientations, packing_cost
 
-__all__ = ["DEFAULT_CPSAT_TIME_LIMIT", "ep_pack", "item_orders", "solve", "solve_ep_cpsat"]
+__all__ = ["DEFAULT_CPSAT_TIME_LIMIT", "PROGRESS_MIN_ITEMS", "ep_pack", "item_orders", "solve", "solve_ep_cpsat"]
 
 DEFAULT_CPSAT_TIME_LIMIT = 10.0
+#: instances of this many items or more show a progress bar by default (on a terminal)
+PROGRESS_MIN_ITEMS = 2000
+#: share of ``opts.time_limit`` kept for the Lego floor
+LEGO_SHARE = 0.1
 
 
 @dataclass(frozen=True)
@@ -203,6 +214,9 @@ def ep_pack(
     beam: int = 1,
     support: bool = True,
     deadline: float | None = None,
+    complete: bool = False,
+    progress: Callable[[int], None] | None = None,
+    on_cut: Callable[[], None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Pack ``items`` in ``order`` by extreme points; beam search of width ``beam`` (1: the greedy).
 
@@ -211,18 +225,30 @@ def ep_pack(
     :param beam: partial packings kept after each item.
     :param support: enforce centre-of-gravity support.
     :param deadline: a ``time.perf_counter()`` value; past it, give up and return ``None``.
+    :param complete: past the deadline, put the remaining items on the floor in a row beyond the greedy's
+        partial packing (feasible, with support too) and return that instead of ``None``.
+    :param progress: called with the number of items placed so far, after every item.
+    :param on_cut: called when ``complete`` had to put items in the row.
     :return: ``(positions, sizes)`` of the best complete packing, shapes ``(N, d)``, row ``i`` for item ``i``.
     """
     items = np.asarray(items, dtype=np.int64)
     n, d = items.shape
-    rots = [orientations(it) for it in items]
+    rots: dict[int, np.ndarray] = {}  # built when the item comes: a million items would take seconds up front
     start = _Partial(np.zeros((0, d), np.int64), np.zeros((0, d), np.int64), np.zeros(d, np.int64), np.zeros((1, d), np.int64))
     states = [start]
     greedy = 0  # index in states of the greedy's partial packing
-    for i in order:
+    for t, i in enumerate(order):
         if deadline is not None and time.perf_counter() > deadline:
-            return None
-        orient = rots[i]
+            if not complete:
+                return None
+            if on_cut is not None:
+                on_cut()
+            return _row_after(states[greedy], items, order, t)
+        if progress is not None:
+            progress(t)
+        orient = rots.get(i)
+        if orient is None:
+            orient = rots[i] = orientations(items[i])
         cand_parent, cand_pos, cand_o, cand_keys = [], [], [], []
         for b, st in enumerate(states):
             pos, o_idx = _moves(st, orient, support)
@@ -261,11 +287,28 @@ def ep_pack(
         greedy = chosen.index(g_j)
         nxt = [_child(states[parent[j]], pos[j], orient[o_idx[j]]) for j in chosen]
         states = nxt
+    if progress is not None:
+        progress(n)
     best = min(states, key=lambda st: float(bin_cost(st.ext)))
     pos = np.empty((n, d), np.int64)
     size = np.empty((n, d), np.int64)
     pos[order] = best.lo
     size[order] = best.hi - best.lo
+    return pos, size
+
+
+def _row_after(state: _Partial, items: np.ndarray, order: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
+    """The partial packing of the first ``t`` items of ``order``, the others lying on the floor side by side
+    beyond it along the first axis, each on its largest face (longest side first): no overlap, no support
+    needed."""
+    n, d = items.shape
+    pos = np.zeros((n, d), np.int64)
+    size = np.empty((n, d), np.int64)
+    pos[order[:t]] = state.lo
+    size[order[:t]] = state.hi - state.lo
+    rest = order[t:]
+    size[rest] = -np.sort(-items[rest], axis=1)  # shortest side vertical
+    pos[rest, 0] = int(state.ext[0]) + np.concatenate([[0], np.cumsum(size[rest[:-1], 0])])
     return pos, size
 
 
@@ -291,9 +334,6 @@ def item_orders(items: np.ndarray, starts: int, seed: int) -> list[np.ndarray]:
     return orders[:starts]
 
 
-def _cost(pos: np.ndarray, size: np.ndarray) -> float:
-    return float(bin_cost((pos + size).max(axis=0)))
-
 
 def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """Best of ``opts.starts`` extreme-point packings (beam ``opts.beam``) and the Lego packing.
@@ -309,28 +349,60 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     items = np.asarray(items, dtype=np.int64)
     if items.ndim != 2 or items.shape[1] != dim:
         raise ValueError(f"expected items of shape (N, {dim}), got {items.shape}")
+    check_item_sides(items)
     deadline = None if opts.time_limit is None else t0 + float(opts.time_limit)
+    starts_deadline = None if deadline is None else t0 + (1.0 - LEGO_SHARE) * float(opts.time_limit)
     best: tuple[float, int, np.ndarray, np.ndarray] | None = None
     runs = 0
-    for k, order in enumerate(item_orders(items, max(1, opts.starts), opts.seed)):
-        packed = ep_pack(items, order, beam=max(1, opts.beam), support=opts.support, deadline=None if k == 0 else deadline)
-        if packed is None:
-            break
-        runs += 1
-        c = _cost(*packed)
-        if best is None or c < best[0]:
-            best = (c, k, *packed)
-        if deadline is not None and time.perf_counter() > deadline:
-            break
-    assert best is not None
-    if opts.extra.get("lego", True):
-        from sb3_r2.baselines.lego import solve as lego_solve
+    cut: list[bool] = []
+    show = opts.extra.get("progress")
+    bar = None
+    if show or (show is None and len(items) >= PROGRESS_MIN_ITEMS):
+        from tqdm import tqdm
 
-        lego = lego_solve(items, dim, opts)
-        c = _cost(lego.positions, lego.sizes)
-        if c < best[0]:
-            best = (c, -1, np.asarray(lego.positions, np.int64), np.asarray(lego.sizes, np.int64))
-    return SolveResult(best[2], best[3], {"start": best[1], "starts_run": runs})
+        # disable=None: only on a terminal, unless asked for explicitly
+        quiet = None if show is None else False
+        bar = tqdm(total=len(items), desc="ep", unit="item", file=sys.stderr, leave=False, disable=quiet)
+    try:
+        for k, order in enumerate(item_orders(items, max(1, opts.starts), opts.seed)):
+            if bar is not None:
+                bar.reset(total=len(items))
+                bar.set_description(f"ep start {k + 1}/{max(1, opts.starts)}")
+            packed = ep_pack(
+                items,
+                order,
+                beam=max(1, opts.beam),
+                support=opts.support,
+                deadline=starts_deadline,
+                complete=k == 0,
+                progress=None if bar is None else lambda t: bar.update(t - bar.n),
+                on_cut=lambda: cut.append(True),
+            )
+            if packed is None:
+                break
+            runs += 1
+            c = packing_cost(*packed)
+            if best is None or c < best[0]:
+                best = (c, k, *packed)
+            if starts_deadline is not None and time.perf_counter() > starts_deadline:
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+    assert best is not None
+    # a first start cut short means a huge instance, whose Lego set-up alone would overrun the limit
+    if opts.extra.get("lego", True) and not cut and (deadline is None or time.perf_counter() < deadline):
+        from sb3_r2.baselines.lego import lego_pack
+
+        lego = lego_pack(items, dim, support=opts.support, deadline=deadline)
+        if lego is not None:
+            c = packing_cost(*lego)
+            if c < best[0]:
+                best = (c, -1, np.asarray(lego[0], np.int64), np.asarray(lego[1], np.int64))
+    extra = {"start": best[1], "starts_run": runs}
+    if cut:
+        extra["timed_out"] = True
+    return SolveResult(best[2], best[3], extra)
 
 
 def solve_ep_cpsat(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
@@ -347,7 +419,7 @@ def solve_ep_cpsat(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResu
     total = DEFAULT_CPSAT_TIME_LIMIT if opts.time_limit is None else float(opts.time_limit)
     ep = solve(items, dim, SolveOptions(**{**vars(opts), "time_limit": total / 2}))
     spent = time.perf_counter() - t0
-    ep_cost = _cost(ep.positions, ep.sizes)
+    ep_cost = packing_cost(ep.positions, ep.sizes)
     res = solve_cpsat(
         items,
         dim,
@@ -359,6 +431,6 @@ def solve_ep_cpsat(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResu
         seed=opts.seed,
     )
     extra = {**ep.extra, **res.extra, "ep_seconds": spent, "ep_cost": ep_cost}
-    if _cost(np.asarray(res.positions), np.asarray(res.sizes)) > ep_cost:
+    if packing_cost(np.asarray(res.positions), np.asarray(res.sizes)) > ep_cost:
         return SolveResult(ep.positions, ep.sizes, extra)
     return SolveResult(res.positions, res.sizes, extra)

@@ -10,13 +10,15 @@ text and Hu et al. describe, so that is what we implement.)
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions, SolveResult, play
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.geometry import bin_cost, from_internal
 
-__all__ = ["lego_action", "solve"]
+__all__ = ["lego_action", "lego_pack", "solve"]
 
 
 def lego_action(env: BinPackEnv) -> int:
@@ -42,7 +44,22 @@ def lego_action(env: BinPackEnv) -> int:
     return int(idx[np.lexsort((idx, waste[idx], cost[idx]))[0]])
 
 
+def lego_pack(
+    items: np.ndarray, dim: int, *, support: bool = True, deadline: float | None = None
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The Lego packing ``(positions, sizes)`` of ``items``, or ``None`` once ``deadline`` (a
+    ``time.perf_counter()`` value, checked between moves) has passed."""
+    env = BinPackEnv.sized_for(dim, len(items), support=support, max_candidates=100_000)
+    env.reset(options={"items": items})
+    done = False
+    while not done:
+        if deadline is not None and time.perf_counter() > deadline:
+            return None
+        _, _, done, _, _ = env.step(lego_action(env))
+    return env.packing()
+
+
 def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
-    env = BinPackEnv(dim=dim, n_items=len(items), support=opts.support, max_candidates=100_000)
+    env = BinPackEnv.sized_for(dim, len(items), support=opts.support, max_candidates=100_000)
     pos, size, _ = play(env, items, lambda obs: lego_action(env))
     return SolveResult(pos, size)

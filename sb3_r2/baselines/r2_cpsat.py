@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions, SolveResult
-from sb3_r2.envs.geometry import bin_cost
+from sb3_r2.envs.geometry import packing_cost
 
 __all__ = ["DEFAULT_TIME_LIMIT", "MIN_CPSAT_SECONDS", "solve"]
 
@@ -23,9 +23,6 @@ DEFAULT_TIME_LIMIT = 10.0
 #: CP-SAT always gets at least this long, even when R2 used up the budget
 MIN_CPSAT_SECONDS = 0.1
 
-
-def _cost(positions: np.ndarray, sizes: np.ndarray) -> float:
-    return float(bin_cost((np.asarray(positions) + np.asarray(sizes)).max(axis=0)))
 
 
 def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
@@ -48,7 +45,7 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     t0 = time.perf_counter()
     r2 = solve_r2(items, dim, opts)
     r2_seconds = time.perf_counter() - t0
-    r2_cost = _cost(r2.positions, r2.sizes)
+    r2_cost = packing_cost(r2.positions, r2.sizes)
     budget = max(MIN_CPSAT_SECONDS, total - r2_seconds)
     res = solve_cpsat(
         items,
@@ -60,7 +57,7 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
         upper_bound=r2_cost,
         seed=opts.seed,
     )
-    cost = _cost(res.positions, res.sizes)
+    cost = packing_cost(res.positions, res.sizes)
     extra = {
         **res.extra,
         "r2_seconds": r2_seconds,

@@ -12,6 +12,6 @@ __all__ = ["solve"]
 
 def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     rng = np.random.default_rng(opts.seed)
-    env = BinPackEnv(dim=dim, n_items=len(items), support=opts.support)
+    env = BinPackEnv.sized_for(dim, len(items), support=opts.support)
     pos, size, _ = play(env, items, lambda obs: int(rng.choice(np.flatnonzero(obs["action_mask"]))))
     return SolveResult(pos, size)

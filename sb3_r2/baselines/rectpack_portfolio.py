@@ -31,7 +31,7 @@ import numpy as np
 import rectpack
 
 from sb3_r2.baselines import SolveOptions, SolveResult
-from sb3_r2.envs.geometry import check_packing
+from sb3_r2.envs.geometry import check_item_sides, check_packing, total_volume
 
 __all__ = ["ALGORITHMS", "DEFAULT_TIME_LIMIT", "SORTS", "combinations", "settle", "solve"]
 
@@ -162,6 +162,34 @@ def _row(items: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pos, size
 
 
+#: bin widths kept, best first (instances cut from small squares have far fewer; the time limit ends the
+#: sweep long before this many are tried)
+MAX_WIDTHS = 100_000
+_WIDTH_CHUNK = 1_000_000
+
+
+def _widths(lo: int, best: int, area: int, hi_max: int, lo_max: int) -> tuple[list[int], list[int]]:
+    """Bin widths ``lo..best`` and their potentials ``W + H_lb(W)``, sorted by potential, then by how square
+    the bin is, then by width; only the first :data:`MAX_WIDTHS`, computed in chunks, so that memory does not
+    grow with the sides.
+
+    ``H_lb(W)``: an item longer than the bin is wide must stand upright, so the tallest item is the longest
+    one if it is longer than ``W``, else the one of longest short side.
+    """
+    keep_w = np.zeros(0, np.int64)
+    keep_p = np.zeros(0, np.int64)
+    keep_s = np.zeros(0, np.int64)
+    for start in range(lo, best + 1, _WIDTH_CHUNK):
+        w = np.arange(start, min(best + 1, start + _WIDTH_CHUNK), dtype=np.int64)
+        h = np.maximum(-(-area // w), np.where(hi_max > w, hi_max, lo_max))
+        keep_w = np.concatenate([keep_w, w])
+        keep_p = np.concatenate([keep_p, w + h])
+        keep_s = np.concatenate([keep_s, np.abs(w - h)])
+        order = np.lexsort((keep_w, keep_s, keep_p))[:MAX_WIDTHS]
+        keep_w, keep_p, keep_s = keep_w[order], keep_p[order], keep_s[order]
+    return keep_w.tolist(), keep_p.tolist()
+
+
 def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """Best feasible layout found by the rectpack portfolio (see the module docstring).
 
@@ -177,21 +205,15 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     t0 = time.perf_counter()
     limit = DEFAULT_TIME_LIMIT if opts.time_limit is None else float(opts.time_limit)
     items = np.asarray(items, dtype=np.int64)
+    check_item_sides(items)
     lo_side, hi_side = items.min(axis=1), items.max(axis=1)
-    area = int(np.prod(items, axis=1).sum())
+    area = total_volume(items)
 
     best_pos, best_size = _row(items)
     best = int(best_size[:, 0].sum() + best_size[:, 1].max())
     source: tuple[str, str] = ("row", "none")
 
-    widths = np.arange(int(lo_side.max()), best + 1)
-    # an item longer than the bin is wide must stand upright
-    h_lb = np.maximum(
-        -(-area // widths), np.where(hi_side[None, :] > widths[:, None], hi_side[None, :], lo_side[None, :]).max(axis=1)
-    )
-    potential = widths + h_lb
-    order = np.lexsort((np.abs(widths - h_lb), potential))
-    widths, potential = widths[order].tolist(), potential[order].tolist()
+    widths, potential = _widths(int(lo_side.max()), best, area, int(hi_side.max()), int(lo_side.max()))
     lower = min(potential)
 
     rects = [(int(w), int(h), i) for i, (w, h) in enumerate(items)]

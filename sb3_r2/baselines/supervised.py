@@ -216,7 +216,7 @@ def greedy_packing(model, items: np.ndarray, dim: int, *, support: bool = True) 
     :return: ``(positions, sizes, reward)``.
     """
     items = np.asarray(items)
-    env = BinPackEnv(dim=dim, n_items=len(items), support=support)
+    env = BinPackEnv.sized_for(dim, len(items), support=support)
     net = model.policy.net
 
     device = next(net.parameters()).device

@@ -600,8 +600,8 @@ class R2Zero(BaseAlgorithm):
             raise ValueError(f"this model was trained on {(f - 4) // 3}D instances, got {dim}D items")
         n_items = max(len(x) for x in item_sets)
         # never prune harder than the env's default for this size: a 10-item model's K would cut large sets
-        env = BinPackEnv(
-            dim=dim, n_items=n_items, support=support, max_candidates=max(k, default_max_candidates(dim, n_items))
+        env = BinPackEnv.sized_for(
+            dim, n_items, support=support, max_candidates=max(k, default_max_candidates(dim, n_items))
         )
         states = []
         for items in item_sets:

@@ -102,10 +102,10 @@ def solve_mcts(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """Plain MCTS (appendix B): ``opts.simulations`` per move, uniform priors, one random roll-out each."""
     from sb3_r2.r2zero.r2zero import run_search_games
 
-    env = BinPackEnv(dim=dim, n_items=len(items), support=opts.support)
+    env = BinPackEnv.sized_for(dim, len(items), support=opts.support)
     env.reset(options={"items": items})
     rng = np.random.default_rng(opts.seed)
-    rollout_env = BinPackEnv(dim=dim, n_items=len(items), support=opts.support)
+    rollout_env = BinPackEnv.sized_for(dim, len(items), support=opts.support)
     evaluate = random_rollout_evaluator(rollout_env, lambda r: np.asarray(r, dtype=np.float64), rng)
     search = BatchedMCTS(
         env,
