@@ -366,6 +366,23 @@ class BinPackEnv(gym.Env):
         t = state.t
         if not _is_int(t) or not 0 <= t <= n:
             raise ValueError(f"state: step t={t!r} is not an integer in [0, {n}]")
+        # the common case in one expression (a few microseconds); the loop below says what is wrong
+        placed, pos, size, order, ext = state.placed, state.pos, state.size, state.order, state.extents
+        rows, cpos, cext = state.cand_row, state.cand_pos, state.cand_ext
+        nd = np.ndarray
+        if type(placed) is type(pos) is type(size) is type(order) is type(ext) is type(rows) is type(cpos) is type(cext) is nd:
+            m = rows.shape[0] if rows.ndim == 1 else -1
+            if (
+                placed.dtype == _BOOL
+                and pos.dtype == size.dtype == order.dtype == ext.dtype == rows.dtype == cpos.dtype == cext.dtype == _INT
+                and placed.shape == order.shape == (n,)
+                and pos.shape == size.shape == (n, 3)
+                and ext.shape == (3,)
+                and cpos.shape == cext.shape == (m, 3)
+                and m <= self.max_candidates
+                and (m == 0) == (t == n)
+            ):
+                return
         m = _shape(state.cand_row, np.int64, None)
         if m is None:
             raise ValueError("state: cand_row must be a 1-D int64 array")
@@ -564,6 +581,10 @@ class BinPackEnv(gym.Env):
         if self.render_mode == "ansi":
             return render_ansi(pos[placed], size[placed], np.flatnonzero(placed))
         return render_rgb(pos[placed], size[placed], np.flatnonzero(placed))
+
+
+_BOOL = np.dtype(np.bool_)
+_INT = np.dtype(np.int64)
 
 
 def _shape(a: Any, dtype: type, ndim: int | None) -> Any:

@@ -294,16 +294,31 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
                 t_cnt[xi] += 1
     # the lists are kept per distinct x extent (index ``ai``), never per extent value, so that memory does not
     # grow with the coordinates
-    a_vals = np.unique(o_size[:, 0])
-    a_idx = np.searchsorted(a_vals, o_size[:, 0])
-    l_cnt = np.full((a_vals.shape[0], nx), -1, np.int64)
-    l_idx = np.empty((a_vals.shape[0], nx, p), np.int64)
+    a_idx = np.empty(n_rows, np.int64)
+    n_a = 0
+    amax = 0
+    for r in range(n_rows):
+        amax = max(amax, o_size[r, 0])
+    if amax <= 4 * n_rows:  # small sides: a direct table, O(R) memory
+        a_map = np.full(amax + 1, -1, np.int64)
+        for r in range(n_rows):
+            a = o_size[r, 0]
+            if a_map[a] < 0:
+                a_map[a] = n_a
+                n_a += 1
+            a_idx[r] = a_map[a]
+    else:
+        a_vals = np.unique(o_size[:, 0])
+        a_idx[:] = np.searchsorted(a_vals, o_size[:, 0])
+        n_a = a_vals.shape[0]
+    l_cnt = np.full((n_a, nx), -1, np.int64)
+    l_idx = np.empty((n_a, nx, p), np.int64)
     # yface[yi]: some item of ``lx`` ends at ys[yi], which y tightness needs (off y = 0): other y are skipped
     # unchecked. ``ys`` holds every far y face when it has more than one value (then the instance is not flat)
     ny = ys.shape[0]
-    yface = np.zeros(ny, np.bool_)
-    y_at = np.searchsorted(ys, phi[:, 1])
     skip_y = strict and ny > 1
+    yface = np.zeros(ny, np.bool_)
+    y_at = np.searchsorted(ys, phi[:, 1]) if skip_y else np.zeros(p, np.int64)
     m = 0
     for r in range(n_rows):
         it = o_item[r]
