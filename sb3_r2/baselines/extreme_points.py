@@ -341,9 +341,11 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     :param items: item dimensions, shape ``(N, dim)``.
     :param dim: 2 or 3 (the last axis is vertical in both).
     :param opts: ``starts``, ``beam``, ``seed``, ``support``, ``time_limit`` (default: none) are read;
-        ``extra["lego"] = False`` leaves the Lego candidate out.
-    :return: the packing; ``extra`` holds ``start`` (index of the winning order, ``-1`` for Lego) and
-        ``starts_run``.
+        ``extra["lego"] = False`` leaves the Lego candidate out, ``extra["progress"]`` True/False shows or
+        hides the progress bar (default: on a terminal from :data:`PROGRESS_MIN_ITEMS` items).
+    :return: the packing; ``extra`` holds ``start`` (index of the winning order, ``-1`` for Lego),
+        ``starts_run`` and, when the time limit cut the first start short, ``timed_out``.
+    :raises ValueError: a bad item array, or a side above ``MAX_ITEM_SIDE``.
     """
     t0 = time.perf_counter()
     items = np.asarray(items, dtype=np.int64)
@@ -408,8 +410,8 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
 def solve_ep_cpsat(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """``ep`` first, then CP-SAT with the ``ep`` packing as hint and upper bound, in the time left.
 
-    ``opts.time_limit`` (default 10 s) covers both: ``ep`` may use half of it (its first start always
-    completes), CP-SAT gets the rest. The CP-SAT packing is kept unless it is worse than the hint.
+    ``opts.time_limit`` (default 10 s) covers both: ``ep`` may use half of it (a first start cut short
+    completes with a row on the floor), CP-SAT gets the rest. The CP-SAT packing is kept unless it is worse than the hint.
 
     :return: the packing; ``extra`` holds the CP-SAT extras plus ``ep_seconds`` and ``ep_cost``.
     """
