@@ -294,22 +294,17 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
                 t_cnt[xi] += 1
     # the lists are kept per distinct x extent (index ``ai``), never per extent value, so that memory does not
     # grow with the coordinates
-    a_idx = np.empty(n_rows, np.int64)
-    n_a = 0
     amax = 0
     for r in range(n_rows):
         amax = max(amax, o_size[r, 0])
-    if amax <= 4 * n_rows:  # small sides: a direct table, O(R) memory
-        a_map = np.full(amax + 1, -1, np.int64)
-        for r in range(n_rows):
-            a = o_size[r, 0]
-            if a_map[a] < 0:
-                a_map[a] = n_a
-                n_a += 1
-            a_idx[r] = a_map[a]
+    # small sides (the usual case): indexed by the extent itself, O(R) memory; else by its rank
+    direct = amax <= 4 * n_rows
+    if direct:
+        n_a = amax + 1
+        a_idx = o_item  # unused: only typed like the rank table, no allocation on the hot path
     else:
         a_vals = np.unique(o_size[:, 0])
-        a_idx[:] = np.searchsorted(a_vals, o_size[:, 0])
+        a_idx = np.searchsorted(a_vals, o_size[:, 0])
         n_a = a_vals.shape[0]
     l_cnt = np.full((n_a, nx), -1, np.int64)
     l_idx = np.empty((n_a, nx, p), np.int64)
@@ -318,14 +313,14 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
     ny = ys.shape[0]
     skip_y = strict and ny > 1
     yface = np.zeros(ny, np.bool_)
-    y_at = np.searchsorted(ys, phi[:, 1]) if skip_y else np.zeros(p, np.int64)
+    y_at = np.searchsorted(ys, phi[:, 1]) if skip_y else idx  # unused when not skip_y
     m = 0
     for r in range(n_rows):
         it = o_item[r]
         if placed[it] or not rep[it]:
             continue
         a = o_size[r, 0]
-        ai = a_idx[r]
+        ai = a if direct else a_idx[r]
         b = o_size[r, 1]
         c = o_size[r, 2]
         for xi in range(nx):
@@ -344,8 +339,9 @@ def _candidates_kernel(pos, size, placed, o_size, o_item, cls, support, strict, 
             if skip_y:
                 for u in range(q):
                     yface[y_at[lx[u]]] = True
-            for yi in range(ny):
-                y = ys[yi]
+            yi = -1
+            for y in ys:
+                yi += 1
                 if skip_y and y != 0 and not yface[yi]:
                     continue
                 z = 0
