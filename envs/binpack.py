@@ -103,7 +103,8 @@ class _Instance:
     ideal_cost: float
     scale: float  # side of the ideal square/cube; features are divided by it
     instance_id: str | None
-    support: bool  # the configuration of the env that made it: a state is only valid in an env of the same
+    # the configuration of the env that made it: its states are valid only in an env with the same
+    support: bool
     max_candidates: int
 
 
@@ -142,10 +143,10 @@ class BinPackEnv(gym.Env):
     :param max_candidates: size ``K`` of the action space (at most :data:`MAX_CANDIDATES`); when a state has
         more candidates, the ``K`` whose move gives the smallest bin cost are kept (ties: generation order).
         Default :func:`default_max_candidates`.
+    :param render_mode: ``"ansi"`` or ``"rgb_array"``.
 
     Item sides may be at most :data:`~sb3_r2.envs.geometry.MAX_ITEM_SIDE`. Every bad argument raises a
     ``ValueError`` or ``TypeError`` at once.
-    :param render_mode: ``"ansi"`` or ``"rgb_array"``.
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
