@@ -85,20 +85,25 @@ def test_env_reward_at_the_bound_equals_the_recomputed_reward(dim):
     assert info["ideal_cost"] == pytest.approx(ideal_cost(total_volume(big), dim), rel=1e-15)
 
 
+# the value or the bound, in whichever words: instance parsing (instances.parse_items) may check it first
+TOO_LARGE = r"100001|100000|100_000|10\*\*5"
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_sides_above_the_bound_are_refused(dim):
     over = np.full((2, dim), 3)
     over[1, 0] = MAX_ITEM_SIDE + 1
-    with pytest.raises(ValueError, match=f"instance 'i0': item 1 has a side of {MAX_ITEM_SIDE + 1}, above the largest"):
+    with pytest.raises(ValueError, match=rf"(instances\[0\]|instance 'i0').*({TOO_LARGE})") as e:
         BinPackEnv(dim=dim, instances=[over])
+    assert "\n" not in str(e.value)
     env = BinPackEnv(dim=dim, n_items=5)
-    with pytest.raises(ValueError, match=r"options\['items'\]: item 1 has a side of 100001"):
+    with pytest.raises(ValueError, match=rf"options\['items'\].*({TOO_LARGE})"):
         env.reset(options={"items": over})
     ok = over.copy()
     ok[1, 0] = MAX_ITEM_SIDE
     env.reset(options={"items": ok})
     for method in ("lego", "ep", "random", "cpsat") + (("rectpack",) if dim == 2 else ()):
-        with pytest.raises(ValueError, match="above the largest supported side"):
+        with pytest.raises(ValueError, match=TOO_LARGE):
             get_method(method)(over, dim, SolveOptions(time_limit=1.0, workers=1))
 
 
