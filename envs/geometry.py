@@ -32,6 +32,8 @@ import math
 import numba as nb
 import numpy as np
 
+from sb3_r2.envs.instances import MAX_ITEM_SIDE  # one bound for instance files, the env and the solvers
+
 __all__ = [
     "MAX_ITEM_SIDE",
     "bin_cost",
@@ -47,11 +49,6 @@ __all__ = [
     "total_volume",
 ]
 
-#: Largest item side the environment and the solvers accept. Far beyond any benchmark (side 10 to 20),
-#: it keeps every quantity exact and in range: a 3D volume (at most 10**15) is exact in float64 (below
-#: 2**53), and coordinates, sums of sides and costs stay far from the int64 limit for any practical item
-#: count. Instance files are checked against the same bound.
-MAX_ITEM_SIDE = 100_000
 
 
 def orientations(dims: np.ndarray) -> np.ndarray:

@@ -52,9 +52,10 @@ INSTANCES_FORMAT = "sb3-r2/instances@1"
 SOLUTIONS_FORMAT = "sb3-r2/solutions@1"
 PARTIAL_FORMAT = "sb3-r2/partial-solutions@1"
 
-#: the largest item side an instance file may hold. Bin extents are sums of sides and costs are products of
-#: extents, so with 10**5 a 3D cost of a thousand items stays far inside int64 and float64's exact integers;
-#: larger sides are more likely a unit mistake than a real instance.
+#: Largest item side an instance file, the environment and the solvers accept. Far beyond any benchmark (side
+#: 10 to 30), it keeps every quantity exact and in range: a 3D volume (at most 10**15) is exact in float64
+#: (below 2**53), and coordinates, sums of sides and costs stay far from the int64 limit for any practical
+#: item count; larger sides are more likely a unit mistake than a real instance.
 MAX_ITEM_SIDE = 100_000
 
 # error messages quote what they found, shortened: a malformed file can hold a huge or deeply nested value

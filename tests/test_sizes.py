@@ -162,5 +162,5 @@ def test_benchmark_trains_a_model_per_size(tiny_model, tmp_path, monkeypatch, ca
     (out / "models" / "3d_4.zip").unlink()
     (out / "solutions" / "3d_4_r2.json").unlink()
     (out / "models" / "3d_4.json").unlink()
-    monkeypatch.setattr("sb3_r2.benchmark.cell_model", lambda *a: str(tmp_path / "missing.zip"))
+    monkeypatch.setattr("sb3_r2.benchmark.cell_model", lambda *a, **k: str(tmp_path / "missing.zip"))
     assert main(argv) == 2
