@@ -10,7 +10,6 @@ stores ``(s, pi, z)`` for every move in the replay ``D`` (the last ``replay_game
 
 from __future__ import annotations
 
-import contextlib
 import io
 import json
 import os
@@ -19,11 +18,9 @@ import pickle
 import sys
 import time
 import warnings
-import zipfile
-import zlib
 from collections import deque
 from collections.abc import Callable, Sequence
-from typing import IO, Any, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 import torch as th
@@ -45,6 +42,7 @@ from torch.nn import functional as F
 
 from sb3_r2.common.files import atomic_write
 from sb3_r2.common.mcts import BatchedMCTS, as_simulator, ranked_values, visit_policy
+from sb3_r2.common.random_state import generator_from_state, torch_threads
 from sb3_r2.common.ranked_reward import RankedRewardBuffer
 from sb3_r2.common.serialization import (
     FORMAT_KEY,
@@ -55,6 +53,7 @@ from sb3_r2.common.serialization import (
     serialized_keys,
     space_to_spec,
 )
+from sb3_r2.r2zero.game_replay import GameReplay, is_pickle
 from sb3_r2.r2zero.policies import SetPolicy, compatible_observation_space
 
 __all__ = ["GameReplay", "R2Zero"]
@@ -66,170 +65,6 @@ def _trim(mask: np.ndarray) -> int:
     """Number of slots up to the last valid one (at least 1)."""
     idx = np.flatnonzero(mask)
     return int(idx[-1]) + 1 if len(idx) else 1
-
-
-#: Version of the replay file written by :meth:`GameReplay.save`.
-REPLAY_FORMAT = 1
-#: Arrays of a replay file and their dtype kinds.
-_REPLAY_DTYPES = {
-    "format": "i",
-    "max_games": "i",
-    "game_moves": "i",
-    "z": "f",
-    "move_candidates": "i",
-    "actions": "f",
-    "masks": "b",
-    "pis": "f",
-}
-
-
-class GameReplay:
-    """The replay ``D`` of Algorithm 1: ``(s, pi, z)`` of every move of the last ``max_games`` games.
-
-    Observations are stored trimmed to their valid candidates (ragged), so memory stays small; mini-batches
-    are padded to their own longest candidate set.
-
-    :param max_games: games kept (the paper: 500); the oldest game is dropped first.
-    """
-
-    def __init__(self, max_games: int) -> None:
-        self.max_games = int(max_games)
-        self.games: deque[tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray], float]] = deque(maxlen=self.max_games)
-
-    def add_game(self, actions: list[np.ndarray], masks: list[np.ndarray], pis: list[np.ndarray], z: float) -> None:
-        """:param actions: per move, candidate features ``(m_t, F)``.
-        :param masks: per move, ``(m_t,)`` bool.
-        :param pis: per move, MCTS policy ``(m_t,)``.
-        :param z: the game's ranked reward.
-        """
-        self.games.append((actions, masks, pis, float(z)))
-
-    def __len__(self) -> int:
-        return sum(len(g[0]) for g in self.games)
-
-    @property
-    def n_games(self) -> int:
-        return len(self.games)
-
-    def flat(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
-        """All stored samples ``(actions, mask, pi, z)``, oldest first."""
-        return [(a, m, p, g[3]) for g in self.games for a, m, p in zip(g[0], g[1], g[2])]
-
-    def save(self, file: str | os.PathLike | IO[bytes]) -> None:
-        """Write ``D`` as an ``.npz`` of plain arrays (no pickle): the moves' ragged arrays concatenated,
-        with the moves per game, the candidates per move and each game's ``z``. A path is written atomically."""
-        feats = [a for g in self.games for a in g[0]]
-        masks = [mk for g in self.games for mk in g[1]]
-        pis = [p for g in self.games for p in g[2]]
-        f = feats[0].shape[1] if feats else 0
-        arrays = {
-            "format": np.array(REPLAY_FORMAT, np.int64),
-            "max_games": np.array(self.max_games, np.int64),
-            "game_moves": np.array([len(g[0]) for g in self.games], np.int64),
-            "z": np.array([g[3] for g in self.games], np.float64),
-            "move_candidates": np.array([len(mk) for mk in masks], np.int64),
-            "actions": np.concatenate(feats, dtype=np.float32) if feats else np.zeros((0, f), np.float32),
-            "masks": np.concatenate(masks, dtype=bool) if masks else np.zeros(0, bool),
-            "pis": np.concatenate(pis, dtype=np.float32) if pis else np.zeros(0, np.float32),
-        }
-        if isinstance(file, (str, os.PathLike)):
-            atomic_write(file, lambda fh: np.savez(fh, **arrays))
-        else:
-            np.savez(file, **arrays)
-
-    @classmethod
-    def load(cls, file: str | os.PathLike | IO[bytes]) -> GameReplay:
-        """Read a file written by :meth:`save` with ``allow_pickle=False``, checking every array.
-
-        :raises FileNotFoundError: no such file.
-        :raises ValueError: not such a file (e.g. a pickle written by an older version), or inconsistent arrays.
-        """
-        src = os.fspath(file) if isinstance(file, (str, os.PathLike)) else "<stream>"
-        if isinstance(file, (str, os.PathLike)) and not os.path.isfile(file):
-            if not os.path.exists(file):
-                raise FileNotFoundError(f"replay file {src} not found")
-            raise ValueError(f"{src} is not a file")
-        try:
-            npz = np.load(file, allow_pickle=False)
-            if not isinstance(npz, np.lib.npyio.NpzFile):
-                raise ValueError("an .npy array, not an .npz archive")
-            with npz:
-                missing = sorted(set(_REPLAY_DTYPES) - set(npz.files))
-                if missing:
-                    raise ValueError(f"missing arrays {missing}")
-                arr = {k: npz[k] for k in _REPLAY_DTYPES}
-        except FileNotFoundError:
-            raise
-        except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
-            raise ValueError(f"{src} is not an R2Zero replay file (.npz written by save_replay_buffer): {e}") from None
-        try:
-            return cls._from_arrays(arr)
-        except ValueError as e:
-            raise ValueError(f"{src}: bad replay file: {e}") from None
-
-    @classmethod
-    def _from_arrays(cls, arr: dict[str, np.ndarray]) -> GameReplay:
-        for k, kind in _REPLAY_DTYPES.items():
-            if arr[k].dtype.kind != kind:
-                raise ValueError(f"{k!r} has dtype {arr[k].dtype}")
-        shapes = {
-            "format": 0,
-            "max_games": 0,
-            "game_moves": 1,
-            "z": 1,
-            "move_candidates": 1,
-            "actions": 2,
-            "masks": 1,
-            "pis": 1,
-        }
-        for k, nd in shapes.items():
-            if arr[k].ndim != nd:
-                raise ValueError(f"{k!r} has {arr[k].ndim} dimensions, not {nd}")
-        if int(arr["format"]) != REPLAY_FORMAT:
-            raise ValueError(f"replay format {int(arr['format'])}, this version reads {REPLAY_FORMAT}")
-        max_games, moves, m, z = int(arr["max_games"]), arr["game_moves"], arr["move_candidates"], arr["z"]
-        if max_games < 1 or len(moves) > max_games:
-            raise ValueError(f"{len(moves)} games for max_games={max_games}")
-        if len(z) != len(moves) or not np.all(np.isfinite(z)):
-            raise ValueError("'z' must hold one finite value per game")
-        if np.any(moves < 1) or np.any(m < 1):
-            raise ValueError("every game needs a move and every move a candidate")
-        if int(moves.sum()) != len(m):
-            raise ValueError(f"{int(moves.sum())} moves in the games, {len(m)} in 'move_candidates'")
-        n = int(m.sum())
-        if not len(arr["actions"]) == len(arr["masks"]) == len(arr["pis"]) == n:
-            raise ValueError(
-                f"{n} candidates in 'move_candidates', arrays of {len(arr['actions'])}, {len(arr['masks'])}, {len(arr['pis'])}"
-            )
-        if not (np.all(np.isfinite(arr["actions"])) and np.all(np.isfinite(arr["pis"]))):
-            raise ValueError("'actions' and 'pis' must be finite")
-        buf = cls(max_games)
-        cuts = np.cumsum(m)[:-1]
-        actions = np.split(arr["actions"].astype(np.float32, copy=False), cuts)
-        masks = np.split(arr["masks"], cuts)
-        pis = np.split(arr["pis"].astype(np.float32, copy=False), cuts)
-        lo = 0
-        for n_moves, zz in zip(moves.tolist(), z.tolist()):
-            buf.add_game(actions[lo : lo + n_moves], masks[lo : lo + n_moves], pis[lo : lo + n_moves], zz)
-            lo += n_moves
-        return buf
-
-    @staticmethod
-    def collate(samples: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, float]]) -> tuple[np.ndarray, ...]:
-        """Pad samples into ``actions (b, m, F)``, ``mask (b, m)``, ``pi (b, m)``, ``z (b,)``."""
-        m = max(len(s[1]) for s in samples)
-        f = samples[0][0].shape[1]
-        b = len(samples)
-        actions = np.zeros((b, m, f), np.float32)
-        mask = np.zeros((b, m), bool)
-        pi = np.zeros((b, m), np.float32)
-        z = np.empty(b, np.float32)
-        for i, (a, mk, p, zz) in enumerate(samples):
-            actions[i, : len(mk)] = a
-            mask[i, : len(mk)] = mk
-            pi[i, : len(mk)] = p
-            z[i] = zz
-        return actions, mask, pi, z
 
 
 class _Slot:
@@ -643,7 +478,7 @@ class R2Zero(BaseAlgorithm):
             code: only for a file you trust).
         :raises ValueError: not a replay file (a pickle without ``trust_pickle``), or inconsistent arrays.
         """
-        if trust_pickle and _is_pickle(path):
+        if trust_pickle and is_pickle(path):
             buf = load_from_pkl(path, self.verbose)
             if not isinstance(buf, GameReplay):
                 raise TypeError(f"{path} does not hold an R2Zero replay buffer (got {type(buf).__name__})")
@@ -729,7 +564,7 @@ class R2Zero(BaseAlgorithm):
         :param progress_bar: show a progress bar (tqdm and rich).
         """
         sim = self._game_simulator()
-        with _torch_threads(self.n_threads):
+        with torch_threads(self.n_threads):
             total_timesteps, callback = self._setup_learn(
                 total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
             )
@@ -782,7 +617,7 @@ class R2Zero(BaseAlgorithm):
             env_state = state.get("env")
             base = getattr(self.env.envs[0], "unwrapped", None) if isinstance(self.env, DummyVecEnv) else None
             if env_state is not None and base is not None and hasattr(base, "np_random"):
-                base.np_random = _generator(env_state["np_random"])
+                base.np_random = generator_from_state(env_state["np_random"])
                 if "next_instance" in env_state and hasattr(base, "_next_instance"):
                     base._next_instance = int(env_state["next_instance"])
         except (AttributeError, KeyError, TypeError, ValueError, RuntimeError) as e:
@@ -959,7 +794,7 @@ class R2Zero(BaseAlgorithm):
         :return: per game ``{"reward", "actions", "info"}`` (plus ``"positions"``, ``"sizes"`` for items);
             a list for a list of instances.
         """
-        with _torch_threads(self.n_threads):
+        with torch_threads(self.n_threads):
             return self._solve(
                 env_or_items, n_simulations=n_simulations, c_puct=c_puct, n_parallel=n_parallel, support=support
             )
@@ -1049,42 +884,6 @@ def _json_ready(value: Any) -> Any:
     if isinstance(value, (np.ndarray, np.generic)):
         return value.tolist()
     return value
-
-
-def _is_pickle(path: Any) -> bool:
-    """Whether a file starts like a pickle (protocol 2+) rather than an ``.npz`` (zip) archive."""
-    if isinstance(path, (str, os.PathLike)):
-        with open(path, "rb") as f:
-            head = f.read(2)
-    else:
-        pos = path.tell()
-        head = path.read(2)
-        path.seek(pos)
-    return head[:1] == b"\x80"
-
-
-@contextlib.contextmanager
-def _torch_threads(n: int | None):
-    """Run the block on ``n`` torch CPU threads (``None``: as set), then restore the count."""
-    before = th.get_num_threads()
-    if n is None or n == before:
-        yield
-        return
-    th.set_num_threads(n)
-    try:
-        yield
-    finally:
-        th.set_num_threads(before)
-
-
-def _generator(state: dict[str, Any]) -> np.random.Generator:
-    """A numpy generator in the bit-generator ``state`` (``Generator.bit_generator.state``)."""
-    name = state["bit_generator"]
-    if name not in {"PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64"}:
-        raise ValueError(f"unknown bit generator {name!r}")
-    bit_generator = getattr(np.random, name)()
-    bit_generator.state = state
-    return np.random.Generator(bit_generator)
 
 
 def _int_at_least(value: Any, low: int, name: str) -> int:

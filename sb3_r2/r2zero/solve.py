@@ -11,17 +11,15 @@
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import importlib.resources
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-import torch as th
 
 from sb3_r2.baselines import SolveOptions, SolveResult
 from sb3_r2.common.mcts import BatchedMCTS, random_rollout_evaluator
+from sb3_r2.common.random_state import torch_threads
 from sb3_r2.envs.binpack import BinPackEnv
 
 __all__ = ["PLAIN_MCTS_C_PUCT", "default_model_path", "load_model", "solve_mcts", "solve_r2", "solve_r2_net"]
@@ -70,21 +68,11 @@ def load_model(model: str | None, dim: int, *, trust_pickle: bool = False):
     return m
 
 
-@contextlib.contextmanager
-def _one_thread() -> Iterator[None]:
-    """Run torch on one thread: the batches here are tiny and extra threads only contend for the CPU."""
-    before = th.get_num_threads()
-    th.set_num_threads(1)
-    try:
-        yield
-    finally:
-        th.set_num_threads(before)
-
-
 def solve_r2(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """MCTS guided by the network, ``opts.simulations`` per move."""
     model = load_model(opts.model, dim, trust_pickle=opts.trust_pickle)
-    with _one_thread():
+    # model.solve pins its own n_threads; the file of a model saved with n_threads=None would not
+    with torch_threads(1):
         res = model.solve(np.asarray(items), n_simulations=opts.simulations, support=opts.support)
     return SolveResult(res["positions"], res["sizes"], extra={"simulations": opts.simulations})
 
@@ -95,7 +83,7 @@ def solve_r2_net(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult
     from sb3_r2.baselines.supervised import greedy_packing
 
     model = load_model(opts.model, dim, trust_pickle=opts.trust_pickle)
-    with _one_thread():
+    with torch_threads(1):  # tiny batches: extra threads only contend, and one makes the sums the same anywhere
         pos, size, _ = greedy_packing(model, items, dim, support=opts.support)
     return SolveResult(pos, size)
 

@@ -1,0 +1,195 @@
+"""The replay ``D`` of Algorithm 1 (the R2 paper, Laterre et al. 2018), and its pickle-free file format.
+
+:meth:`GameReplay.save` writes an ``.npz`` of plain arrays; :meth:`GameReplay.load` reads it with
+``allow_pickle=False`` and checks every array, so a replay file handed to us never runs code.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+import zlib
+from collections import deque
+from collections.abc import Sequence
+from typing import IO, Any
+
+import numpy as np
+
+from sb3_r2.common.files import atomic_write
+
+__all__ = ["REPLAY_FORMAT", "GameReplay", "is_pickle"]
+
+#: Version of the replay file written by :meth:`GameReplay.save`.
+REPLAY_FORMAT = 1
+#: Arrays of a replay file and their dtype kinds.
+_REPLAY_DTYPES = {
+    "format": "i",
+    "max_games": "i",
+    "game_moves": "i",
+    "z": "f",
+    "move_candidates": "i",
+    "actions": "f",
+    "masks": "b",
+    "pis": "f",
+}
+
+
+class GameReplay:
+    """The replay ``D`` of Algorithm 1: ``(s, pi, z)`` of every move of the last ``max_games`` games.
+
+    Observations are stored trimmed to their valid candidates (ragged), so memory stays small; mini-batches
+    are padded to their own longest candidate set.
+
+    :param max_games: games kept (the paper: 500); the oldest game is dropped first.
+    """
+
+    def __init__(self, max_games: int) -> None:
+        self.max_games = int(max_games)
+        self.games: deque[tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray], float]] = deque(maxlen=self.max_games)
+
+    def add_game(self, actions: list[np.ndarray], masks: list[np.ndarray], pis: list[np.ndarray], z: float) -> None:
+        """:param actions: per move, candidate features ``(m_t, F)``.
+        :param masks: per move, ``(m_t,)`` bool.
+        :param pis: per move, MCTS policy ``(m_t,)``.
+        :param z: the game's ranked reward.
+        """
+        self.games.append((actions, masks, pis, float(z)))
+
+    def __len__(self) -> int:
+        return sum(len(g[0]) for g in self.games)
+
+    @property
+    def n_games(self) -> int:
+        return len(self.games)
+
+    def flat(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
+        """All stored samples ``(actions, mask, pi, z)``, oldest first."""
+        return [(a, m, p, g[3]) for g in self.games for a, m, p in zip(g[0], g[1], g[2])]
+
+    def save(self, file: str | os.PathLike | IO[bytes]) -> None:
+        """Write ``D`` as an ``.npz`` of plain arrays (no pickle): the moves' ragged arrays concatenated,
+        with the moves per game, the candidates per move and each game's ``z``. A path is written atomically."""
+        feats = [a for g in self.games for a in g[0]]
+        masks = [mk for g in self.games for mk in g[1]]
+        pis = [p for g in self.games for p in g[2]]
+        f = feats[0].shape[1] if feats else 0
+        arrays = {
+            "format": np.array(REPLAY_FORMAT, np.int64),
+            "max_games": np.array(self.max_games, np.int64),
+            "game_moves": np.array([len(g[0]) for g in self.games], np.int64),
+            "z": np.array([g[3] for g in self.games], np.float64),
+            "move_candidates": np.array([len(mk) for mk in masks], np.int64),
+            "actions": np.concatenate(feats, dtype=np.float32) if feats else np.zeros((0, f), np.float32),
+            "masks": np.concatenate(masks, dtype=bool) if masks else np.zeros(0, bool),
+            "pis": np.concatenate(pis, dtype=np.float32) if pis else np.zeros(0, np.float32),
+        }
+        if isinstance(file, (str, os.PathLike)):
+            atomic_write(file, lambda fh: np.savez(fh, **arrays))
+        else:
+            np.savez(file, **arrays)
+
+    @classmethod
+    def load(cls, file: str | os.PathLike | IO[bytes]) -> GameReplay:
+        """Read a file written by :meth:`save` with ``allow_pickle=False``, checking every array.
+
+        :raises FileNotFoundError: no such file.
+        :raises ValueError: not such a file (e.g. a pickle written by an older version), or inconsistent arrays.
+        """
+        src = os.fspath(file) if isinstance(file, (str, os.PathLike)) else "<stream>"
+        if isinstance(file, (str, os.PathLike)) and not os.path.isfile(file):
+            if not os.path.exists(file):
+                raise FileNotFoundError(f"replay file {src} not found")
+            raise ValueError(f"{src} is not a file")
+        try:
+            npz = np.load(file, allow_pickle=False)
+            if not isinstance(npz, np.lib.npyio.NpzFile):
+                raise ValueError("an .npy array, not an .npz archive")
+            with npz:
+                missing = sorted(set(_REPLAY_DTYPES) - set(npz.files))
+                if missing:
+                    raise ValueError(f"missing arrays {missing}")
+                arr = {k: npz[k] for k in _REPLAY_DTYPES}
+        except FileNotFoundError:
+            raise
+        except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
+            raise ValueError(f"{src} is not an R2Zero replay file (.npz written by save_replay_buffer): {e}") from None
+        try:
+            return cls._from_arrays(arr)
+        except ValueError as e:
+            raise ValueError(f"{src}: bad replay file: {e}") from None
+
+    @classmethod
+    def _from_arrays(cls, arr: dict[str, np.ndarray]) -> GameReplay:
+        for k, kind in _REPLAY_DTYPES.items():
+            if arr[k].dtype.kind != kind:
+                raise ValueError(f"{k!r} has dtype {arr[k].dtype}")
+        shapes = {
+            "format": 0,
+            "max_games": 0,
+            "game_moves": 1,
+            "z": 1,
+            "move_candidates": 1,
+            "actions": 2,
+            "masks": 1,
+            "pis": 1,
+        }
+        for k, nd in shapes.items():
+            if arr[k].ndim != nd:
+                raise ValueError(f"{k!r} has {arr[k].ndim} dimensions, not {nd}")
+        if int(arr["format"]) != REPLAY_FORMAT:
+            raise ValueError(f"replay format {int(arr['format'])}, this version reads {REPLAY_FORMAT}")
+        max_games, moves, m, z = int(arr["max_games"]), arr["game_moves"], arr["move_candidates"], arr["z"]
+        if max_games < 1 or len(moves) > max_games:
+            raise ValueError(f"{len(moves)} games for max_games={max_games}")
+        if len(z) != len(moves) or not np.all(np.isfinite(z)):
+            raise ValueError("'z' must hold one finite value per game")
+        if np.any(moves < 1) or np.any(m < 1):
+            raise ValueError("every game needs a move and every move a candidate")
+        if int(moves.sum()) != len(m):
+            raise ValueError(f"{int(moves.sum())} moves in the games, {len(m)} in 'move_candidates'")
+        n = int(m.sum())
+        if not len(arr["actions"]) == len(arr["masks"]) == len(arr["pis"]) == n:
+            raise ValueError(
+                f"{n} candidates in 'move_candidates', arrays of {len(arr['actions'])}, {len(arr['masks'])}, {len(arr['pis'])}"
+            )
+        if not (np.all(np.isfinite(arr["actions"])) and np.all(np.isfinite(arr["pis"]))):
+            raise ValueError("'actions' and 'pis' must be finite")
+        buf = cls(max_games)
+        cuts = np.cumsum(m)[:-1]
+        actions = np.split(arr["actions"].astype(np.float32, copy=False), cuts)
+        masks = np.split(arr["masks"], cuts)
+        pis = np.split(arr["pis"].astype(np.float32, copy=False), cuts)
+        lo = 0
+        for n_moves, zz in zip(moves.tolist(), z.tolist()):
+            buf.add_game(actions[lo : lo + n_moves], masks[lo : lo + n_moves], pis[lo : lo + n_moves], zz)
+            lo += n_moves
+        return buf
+
+    @staticmethod
+    def collate(samples: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, float]]) -> tuple[np.ndarray, ...]:
+        """Pad samples into ``actions (b, m, F)``, ``mask (b, m)``, ``pi (b, m)``, ``z (b,)``."""
+        m = max(len(s[1]) for s in samples)
+        f = samples[0][0].shape[1]
+        b = len(samples)
+        actions = np.zeros((b, m, f), np.float32)
+        mask = np.zeros((b, m), bool)
+        pi = np.zeros((b, m), np.float32)
+        z = np.empty(b, np.float32)
+        for i, (a, mk, p, zz) in enumerate(samples):
+            actions[i, : len(mk)] = a
+            mask[i, : len(mk)] = mk
+            pi[i, : len(mk)] = p
+            z[i] = zz
+        return actions, mask, pi, z
+
+
+def is_pickle(path: Any) -> bool:
+    """Whether a file starts like a pickle (protocol 2+) rather than an ``.npz`` (zip) archive."""
+    if isinstance(path, (str, os.PathLike)):
+        with open(path, "rb") as f:
+            head = f.read(2)
+    else:
+        pos = path.tell()
+        head = path.read(2)
+        path.seek(pos)
+    return head[:1] == b"\x80"
