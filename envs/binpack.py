@@ -299,6 +299,9 @@ class BinPackEnv(gym.Env):
         instance_id = None
         if not isinstance(options, dict):
             raise TypeError(f"options must be a dict, got {type(options).__name__}")
+        unknown = sorted(map(str, set(options) - {"items", "instance"}))
+        if unknown:  # a misspelt key would otherwise play a generated instance without a word
+            raise ValueError(f"unknown reset option(s) {unknown}: this env takes 'items' and 'instance'")
         if "items" in options:
             items = parse_items(np.asarray(options["items"]).tolist(), self.dim, where="options['items']")
             check_item_sides(items, "options['items']")
@@ -382,6 +385,7 @@ class BinPackEnv(gym.Env):
                 and cpos.shape == cext.shape == (m, 3)
                 and m <= self.max_candidates
                 and (m == 0) == (t == n)
+                and np.count_nonzero(placed) == t
             ):
                 return
         m = _shape(state.cand_row, np.int64, None)
@@ -402,6 +406,8 @@ class BinPackEnv(gym.Env):
             raise ValueError(f"state: {m} candidates, more than this env's max_candidates={self.max_candidates}")
         if (m == 0) != (t == n):
             raise ValueError(f"state: {m} candidates at step {t} of {n}")
+        if np.count_nonzero(state.placed) != t:
+            raise ValueError(f"state: {np.count_nonzero(state.placed)} items placed at step {t}")
 
     def _check_instance(self, inst: Any) -> None:
         if not isinstance(inst, _Instance):
@@ -515,6 +521,8 @@ class BinPackEnv(gym.Env):
         inst = s.inst
         row = s.cand_row[a]
         it = int(inst.o_item[row])
+        if s.placed[it]:  # only a forged state's candidate can name a placed item
+            raise ValueError(f"state: candidate {a} places item {it}, which is placed already")
         placed = s.placed.copy()
         placed[it] = True
         pos = s.pos.copy()
@@ -544,7 +552,8 @@ class BinPackEnv(gym.Env):
         """Terminal ``info``: ``placements``, ``cost``, ``ideal_cost``, ``reward`` and ``is_success``."""
         s = self.get_state()
         pos, size = self.packing()
-        cost = float(self._cost(s.extents))
+        # from the placements themselves, not the state's running extents: C*/C of what is actually packed
+        cost = float(self._cost((s.pos + s.size).max(axis=0)))
         reward = float(s.inst.ideal_cost / cost)
         placements = [{"item": i, "position": pos[i].tolist(), "size": size[i].tolist()} for i in np.argsort(s.order)]
         out: dict[str, Any] = {

@@ -202,24 +202,57 @@ def check_packing(items: np.ndarray, positions: np.ndarray, sizes: np.ndarray, *
             errors.append(f"item {i}: size {siz[i].tolist()} is not a rotation of {np.asarray(items[i]).tolist()}")
     lo, hi = pos, pos + siz
     n, d = items.shape
-    for i in range(n):
-        for j in range(i + 1, n):
-            if np.all(lo[i] < hi[j]) and np.all(lo[j] < hi[i]):
-                errors.append(f"items {i} and {j} overlap")
+    errors += [f"items {i} and {j} overlap" for i, j in _overlapping_pairs(lo, hi)]
     if support:
         g = d - 1
+        # items by the height of their top: an item can only rest on those whose top is at its bottom
+        by_top: dict[int, np.ndarray] = {}
+        order = np.argsort(hi[:, g], kind="stable")
+        tops, starts = np.unique(hi[order, g], return_index=True)
+        for t, group in zip(tops.tolist(), np.split(order, starts[1:])):
+            by_top[t] = group
         for i in range(n):
             if lo[i, g] == 0:
                 continue
             centre2 = 2 * lo[i, :g] + siz[i, :g]
+            under = by_top.get(int(lo[i, g]))
             ok = False
-            for j in range(n):
-                if j != i and hi[j, g] == lo[i, g] and np.all(2 * lo[j, :g] <= centre2) and np.all(centre2 <= 2 * hi[j, :g]):
-                    ok = True
-                    break
+            if under is not None:
+                under = under[under != i]
+                ok = bool(np.any(np.all(2 * lo[under, :g] <= centre2, axis=1) & np.all(centre2 <= 2 * hi[under, :g], axis=1)))
             if not ok:
                 errors.append(f"item {i} at {lo[i].tolist()} has no support under its centre of gravity")
     return errors
+
+
+#: at most this many overlapping pairs are listed (a packing with every item at the origin has N**2 / 2)
+MAX_LISTED_OVERLAPS = 1000
+
+
+def _overlapping_pairs(lo: np.ndarray, hi: np.ndarray) -> list[tuple[int, int]]:
+    """The pairs ``i < j`` of boxes ``[lo, hi)`` that intersect with positive volume, in lexicographic order
+    (at most :data:`MAX_LISTED_OVERLAPS`).
+
+    A sweep along the first axis: after sorting by ``lo[:, 0]``, box ``i`` can only meet the boxes that start
+    before it ends, a short slice in a packing, so the check takes about ``N log N`` time for a feasible
+    packing instead of the ``N**2 / 2`` pair tests of comparing every pair.
+    """
+    n = len(lo)
+    order = np.argsort(lo[:, 0], kind="stable")
+    lo_s, hi_s = lo[order], hi[order]
+    ends = np.searchsorted(lo_s[:, 0], hi_s[:, 0], side="left")
+    pairs: list[tuple[int, int]] = []
+    for k in range(n):
+        r = int(ends[k])
+        if r <= k + 1:
+            continue
+        meet = np.all(lo_s[k] < hi_s[k + 1 : r], axis=1) & np.all(lo_s[k + 1 : r] < hi_s[k], axis=1)
+        for m in np.flatnonzero(meet).tolist():
+            a, b = int(order[k]), int(order[k + 1 + m])
+            pairs.append((min(a, b), max(a, b)))
+        if len(pairs) > 4 * MAX_LISTED_OVERLAPS:  # enough to list the first ones; the packing is infeasible anyway
+            break
+    return sorted(pairs)[:MAX_LISTED_OVERLAPS]
 
 
 @nb.njit(cache=True, nogil=True)

@@ -197,3 +197,45 @@ def test_fuzzed_foreign_and_mangled_states_never_crash():
     ok, examples, accepted = p.stdout.split()[-3:]
     assert ok == "ok" and int(examples) == 200
     assert int(accepted) > 10  # enough states got through set_state to exercise the kernels
+
+
+def test_a_step_count_that_disagrees_with_the_placed_items_is_refused():
+    """A forged ``t`` used to end the episode early with a wrong reward (0.667 with 7 of 10 items placed)."""
+    env = BinPackEnv(dim=2, n_items=10)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="0 items placed at step 3"):
+        env.set_state(env.get_state()._replace(t=3))
+
+
+def test_the_terminal_reward_is_recomputed_from_the_placements():
+    """Forged candidate extents (all zero) used to divide by zero; the reward is C*/C of what is packed."""
+    from sb3_r2.envs import packing_reward
+
+    env = BinPackEnv(dim=2, n_items=10)
+    env.reset(seed=0)
+    items = env.items.copy()
+    for _ in range(9):
+        env.step(0)
+    s = env.get_state()
+    env.set_state(s._replace(cand_ext=np.zeros_like(s.cand_ext)))
+    _, reward, terminated, _, _ = env.step(0)
+    pos, size = env.packing()
+    assert terminated and reward == pytest.approx(packing_reward(items, pos, size))
+
+
+def test_a_candidate_that_places_a_placed_item_again_is_refused():
+    env = BinPackEnv(dim=3, n_items=5)
+    env.reset(seed=1)
+    s = env.get_state()
+    env.step(0)
+    placed_row = s.cand_row[0]
+    t = env.get_state()
+    env.set_state(t._replace(cand_row=np.full_like(t.cand_row, placed_row)))
+    with pytest.raises(ValueError, match="placed already"):
+        env.step(0)
+
+
+def test_an_unknown_reset_option_is_refused():
+    env = BinPackEnv(dim=2, n_items=4)
+    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['instanc'\]"):
+        env.reset(options={"instanc": 1})
