@@ -23,6 +23,7 @@ from stable_baselines3.common import save_util
 from sb3_r2 import R2Zero
 from sb3_r2.baselines import SolveOptions, supervised
 from sb3_r2.cli import main
+from sb3_r2.common.checkpoint import TrainingCheckpoint
 from sb3_r2.common.files import atomic_write
 from sb3_r2.common.serialization import (
     FORMAT_KEY,
@@ -179,14 +180,16 @@ def test_cli_train_trust_pickle_loads_the_crafted_model(crafted, marker, tmp_pat
 
 def test_train_for_size_refuses_a_crafted_checkpoint_and_init(crafted, marker, tmp_path):
     target = tmp_path / "models" / "2d_5.zip"
-    partial, _, meta = sizes._paths(target)
-    partial.parent.mkdir()
-    partial.write_bytes(crafted.read_bytes())
-    meta.write_text(json.dumps({"done": False, "spent_s": 0.0, "wall_s": 0.0}))
+    folder = sizes.checkpoint_folder(target)
+    folder.mkdir(parents=True)
+    (folder / "iter-000001.zip").write_bytes(crafted.read_bytes())
+    (folder / "iter-000001.replay.npz").write_bytes(b"")
+    progress = {"format": 1, "iteration": 1, "num_timesteps": 4, "games": 1, "model": "iter-000001.zip"}
+    progress |= {"replay": "iter-000001.replay.npz", "dim": 2, "n_items": 5, "side": 10, "spent_s": 0.0, "wall_s": 0.0}
+    (folder / "progress.json").write_text(json.dumps(progress))
     with pytest.raises(UnsafeFileError, match="'evil'"):
         sizes.train_for_size(target, dim=2, n_items=5, budget_s=1.0, n_simulations=2)
-    partial.unlink()
-    meta.unlink()
+    TrainingCheckpoint(folder).remove()
     with pytest.raises(UnsafeFileError, match="'evil'"):
         sizes.train_for_size(target, dim=2, n_items=5, budget_s=1.0, n_simulations=2, init=crafted)
     assert not marker.exists()

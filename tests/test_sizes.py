@@ -13,9 +13,10 @@ import torch as th
 from sb3_r2 import R2Zero
 from sb3_r2.cli import main
 from sb3_r2.common.callbacks import StopTrainingOnTimeBudget
+from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
 from sb3_r2.envs import load_solutions
 from sb3_r2.envs.geometry import bin_cost
-from sb3_r2.r2zero import sizes, solve
+from sb3_r2.r2zero import solve
 from sb3_r2.r2zero.sizes import read_record, train_for_size
 
 th.set_num_threads(1)
@@ -86,7 +87,7 @@ def test_train_for_size_resumes_after_interruption(tiny_model, tmp_path, monkeyp
     init, _ = tiny_model
     target = tmp_path / "models" / "3d_5.zip"
     calls = {"n": 0}
-    original = sizes._Checkpoint._on_rollout_start
+    original = IterationCheckpoint._on_rollout_start
 
     def interrupt_after_two_checkpoints(self):
         original(self)
@@ -94,24 +95,107 @@ def test_train_for_size_resumes_after_interruption(tiny_model, tmp_path, monkeyp
         if calls["n"] == 3:  # the first call only skips; two checkpoints are on disk
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(sizes._Checkpoint, "_on_rollout_start", interrupt_after_two_checkpoints)
+    monkeypatch.setattr(IterationCheckpoint, "_on_rollout_start", interrupt_after_two_checkpoints)
     kwargs = dict(dim=3, n_items=5, budget_s=600, clock="wall", init=init)
     with pytest.raises(KeyboardInterrupt):
         train_for_size(target, **kwargs)
     rec = read_record(target)
     assert not target.exists() and rec is not None and not rec["done"]
-    assert (tmp_path / "models" / "3d_5.partial.zip").exists() and (tmp_path / "models" / "3d_5.partial.replay.npz").exists()
-    assert rec["moves"] > 0 and 0 < rec["spent_s"] < 600
+    assert TrainingCheckpoint(tmp_path / "models" / "3d_5.ckpt").read()["iteration"] == 2
+    assert rec["moves"] > 0 and 0 < rec["spent_s"] < 600 and rec["n_items"] == 5 and rec["init"] == str(init)
     monkeypatch.undo()
 
     # resumed with a budget that is nearly used up: continues from the checkpoint and stops at once
     kwargs["budget_s"] = rec["spent_s"] + 0.5
     done = train_for_size(target, **kwargs)
     assert done["done"] and target.exists() and done["moves"] > rec["moves"] and done["spent_s"] >= kwargs["budget_s"]
-    assert not (tmp_path / "models" / "3d_5.partial.zip").exists()
+    assert sorted(p.name for p in (tmp_path / "models").iterdir()) == ["3d_5.json", "3d_5.zip"]  # checkpoint removed
     assert R2Zero.load(target, device="cpu").observation_space["item_features"].shape[0] == 5
     # finished: a third call trains nothing
     assert train_for_size(target, **kwargs) == done
+
+
+class _Killed(Exception):
+    pass
+
+
+def _stop_after_moves(moves: int):
+    """A time budget that ends training after a fixed number of moves instead: runs comparable move by move."""
+
+    def _on_step(self) -> bool:
+        return self.num_timesteps < moves
+
+    return _on_step
+
+
+def test_train_for_size_killed_mid_checkpoint_resumes_exactly(tiny_model, tmp_path, monkeypatch):
+    """A kill between the model and the replay of a checkpoint (the replay's 3rd save) leaves the previous
+    complete set, and the run resumed from it ends as the uninterrupted one (network, Adam, D, counters)."""
+    init, _ = tiny_model
+    per_iteration = TINY["episodes_per_iteration"] * 5
+    monkeypatch.setattr(StopTrainingOnTimeBudget, "_on_step", _stop_after_moves(5 * per_iteration))
+    kwargs = dict(dim=3, n_items=5, budget_s=600, clock="wall", init=init)
+    train_for_size(tmp_path / "ref.zip", **kwargs)
+    ref = R2Zero.load(tmp_path / "ref.zip", device="cpu")
+
+    target = tmp_path / "models" / "3d_5.zip"
+    save_replay, calls = R2Zero.save_replay_buffer, {"n": 0}
+
+    def killed_on_third(self, path):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise _Killed
+        save_replay(self, path)
+
+    monkeypatch.setattr(R2Zero, "save_replay_buffer", killed_on_third)
+    with pytest.raises(_Killed):
+        train_for_size(target, **kwargs)
+    monkeypatch.setattr(R2Zero, "save_replay_buffer", save_replay)
+    progress = TrainingCheckpoint(tmp_path / "models" / "3d_5.ckpt").read()
+    rec = read_record(target)
+    # the model of iteration 3 was written, but the set on record is iteration 2's: model, D and record agree
+    assert progress["iteration"] == 2 and rec["moves"] == progress["num_timesteps"] == 2 * per_iteration
+    ckpt_model = R2Zero.load(tmp_path / "models" / "3d_5.ckpt" / progress["model"], device="cpu")
+    assert ckpt_model.num_timesteps == 2 * per_iteration and ckpt_model._iteration == 2
+
+    done = train_for_size(target, **kwargs)
+    assert done["done"] and done["moves"] == ref.num_timesteps
+    model = R2Zero.load(target, device="cpu")
+    for (k, a), (k2, b) in zip(ref.policy.state_dict().items(), model.policy.state_dict().items()):
+        assert k == k2 and th.equal(a, b), k
+    oa, ob = ref.policy.optimizer.state_dict()["state"], model.policy.optimizer.state_dict()["state"]
+    assert all(th.equal(v, ob[k][name]) for k in oa for name, v in oa[k].items())
+    assert (ref.num_timesteps, ref._iteration, ref._episode_num) == (model.num_timesteps, model._iteration, model._episode_num)
+
+
+def test_train_for_size_ignores_and_removes_old_partial_files(tiny_model, tmp_path):
+    init, _ = tiny_model
+    target = tmp_path / "3d_4.zip"
+    old = [tmp_path / "3d_4.partial.zip", tmp_path / "3d_4.partial.replay.npz"]
+    for p in old:
+        p.write_bytes(b"an older version's checkpoint")
+    (tmp_path / "3d_4.json").write_text(json.dumps({"done": False, "spent_s": 1.0, "wall_s": 1.0}))
+    rec = train_for_size(target, dim=3, n_items=4, budget_s=0.5, clock="wall", init=init)
+    assert rec["done"] and not any(p.exists() for p in old) and read_record(target) == rec
+
+
+def test_train_for_size_refuses_the_checkpoint_of_another_size(tiny_model, tmp_path):
+    init, _ = tiny_model
+    target = tmp_path / "3d_4.zip"
+    ckpt = TrainingCheckpoint(tmp_path / "3d_4.ckpt")
+    model = R2Zero.warm_start(init, _env(3, 5), device="cpu")
+    ckpt.write(model, {"dim": 3, "n_items": 5, "side": 10, "spent_s": 0.0, "wall_s": 0.0})
+    with pytest.raises(ValueError, match="another run: n_items 5 \\(now 4\\)"):
+        train_for_size(target, dim=3, n_items=4, budget_s=0.5, clock="wall", init=init)
+
+
+@pytest.mark.parametrize("text", ["", "{not json", "[1, 2]", "\xff"])
+def test_read_record_of_a_corrupt_file_is_one_line_naming_it(tmp_path, text):
+    meta = tmp_path / "2d_12.json"
+    meta.write_bytes(text.encode("latin-1"))
+    with pytest.raises(ValueError, match="2d_12.json is not a training record") as e:
+        read_record(tmp_path / "2d_12.zip")
+    assert "\n" not in str(e.value)
 
 
 def test_cli_train_init_model_and_time_budget(tiny_model, tmp_path, capsys):
