@@ -276,6 +276,32 @@ def test_cli_sigint_stops_saves_and_restores_the_handlers(tmp_path, monkeypatch,
     assert TrainingCheckpoint(tmp_path / "m.ckpt").read()["iteration"] == 2
 
 
+def test_cli_a_second_signal_while_saving_waits_for_the_model(tmp_path, monkeypatch, capsys):
+    """Ctrl-C, then Ctrl-C again while the model is written: the model is written whole, the run ends with
+    the one-line message and 130, and the handlers are restored."""
+    train, save = R2Zero.train, R2Zero.save
+
+    def ctrl_c_in_second_update(self):
+        train(self)
+        if self._iteration == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    def ctrl_c_while_saving(self, path, *args, **kwargs):
+        if Path(path).name.startswith(".m.zip."):  # the final model's temporary file, not a checkpoint's
+            os.kill(os.getpid(), signal.SIGINT)  # handled at the next bytecode: inside the save
+        save(self, path, *args, **kwargs)
+
+    monkeypatch.setattr(R2Zero, "train", ctrl_c_in_second_update)
+    monkeypatch.setattr(R2Zero, "save", ctrl_c_while_saving)
+    handlers = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    assert main(cli_args(tmp_path, 100 * MOVES_PER_ITERATION)) == 130
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == handlers
+    out, err = capsys.readouterr()
+    assert "interrupted (SIGINT), saving the model" in out and err == ""
+    monkeypatch.setattr(R2Zero, "save", save)
+    assert R2Zero.load(tmp_path / "m.zip", device="cpu")._iteration == 2
+
+
 def _wait_for_checkpoint(folder: Path, proc: subprocess.Popen, after: int = 0, timeout: float = 120) -> dict:
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
@@ -334,6 +360,23 @@ def test_cli_sigkill_then_sigterm_then_resume_equals_the_uninterrupted_run(tmp_p
     assert_same_training_state(ref, load_with_replay(tmp_path / "m.zip", tmp_path / "m.npz"))
 
 
+def test_cli_a_second_sigint_while_the_process_exits_keeps_status_130(tmp_path, spawn):
+    """The interpreter takes a moment to shut down after the last line; Python resets its SIGINT handler to the
+    default there, and a second Ctrl-C killed the process by the signal (status -2) instead of 130."""
+    proc = spawn(cli_args(tmp_path, 10**9))
+    _wait_for_checkpoint(tmp_path / "m.ckpt", proc)
+    proc.send_signal(signal.SIGINT)
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if line.startswith("trained "):
+            proc.send_signal(signal.SIGINT)
+            break
+    out = "".join(lines) + proc.communicate(timeout=60)[0]
+    assert proc.returncode == 130, out
+    assert "interrupted (SIGINT)" in out and "Traceback" not in out and (tmp_path / "m.zip").is_file()
+
+
 def _no_training(*args, **kwargs):
     raise AssertionError("trained before checking the output")
 
@@ -348,6 +391,13 @@ def _no_training(*args, **kwargs):
         (["--resume", "missing.ckpt"], lambda p: None, "no such checkpoint folder or model file"),
         (["--load-replay", "d.npz"], lambda p: None, "goes with --resume"),
         (["--resume", "c"], lambda p: (p / "c").mkdir(), "no training checkpoint"),
+        # names longer than the file system allows (255 bytes): refused here, not as an OSError traceback
+        (["--save", "x" * 300 + ".zip"], lambda p: None, "File name too long"),
+        (["--save-replay", "x" * 300 + ".npz"], lambda p: None, "File name too long"),
+        (["--checkpoint-dir", "x" * 300], lambda p: None, "File name too long"),
+        (["--tensorboard-log", "x" * 300], lambda p: None, "File name too long"),
+        (["--tensorboard-log", "f/tb"], lambda p: (p / "f").write_text(""), "cannot write to f/tb"),
+        (["--save", ""], lambda p: None, "--save: the path is empty"),
     ],
 )
 def test_cli_checks_the_output_before_training(tmp_path, monkeypatch, capsys, extra, setup, match):

@@ -8,14 +8,17 @@ Nothing of an interrupted run is lost. After every iteration (``--checkpoint-eve
 ``D`` and a progress record go to ``NAME.ckpt/`` next to ``--save NAME.zip``, each file written whole
 (temporary file, then rename); ``--resume NAME.ckpt`` continues from there exactly as the uninterrupted run
 would (same network after the same iterations), even after ``kill -9``. Ctrl-C (SIGINT) and SIGTERM stop at
-the next move and save the model as it is (exit 130 and 143); the checkpoint stays for ``--resume``. A run
-that ends normally writes ``--save`` and removes its checkpoint. Every output path is checked before
-training starts.
+the next move and save the model as it is (exit 130 and 143); the checkpoint stays for ``--resume``. A
+second signal stops training at once, but waits for the model while it is being saved, and one during the
+process's exit does not change its status. A run that ends normally writes ``--save`` and removes its
+checkpoint. Every output path (``--tensorboard-log`` too) is checked before training starts.
 """
 
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
 import functools
 import os
 import signal
@@ -26,7 +29,7 @@ from typing import Any
 
 from sb3_r2.common.argtypes import non_negative_float, non_negative_int, optional_float, percentile_or_none, positive_int
 from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
-from sb3_r2.common.files import atomic_path, check_writable_folder
+from sb3_r2.common.files import atomic_path, check_writable, check_writable_folder
 
 __all__ = ["add_arguments", "run"]
 
@@ -104,22 +107,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 class _StopOnSignal:
     """SIGINT and SIGTERM (while installed) ask training to stop at the next move; a second one raises
-    ``KeyboardInterrupt`` at once.
+    ``KeyboardInterrupt`` at once, unless training is over (:attr:`saving`): then the second waits for the
+    model to be written, and only a third raises.
 
     Stopping at a move rather than raising from the handler keeps the exception out of numba kernels (a
     ``KeyboardInterrupt`` raised inside one surfaces as a ``SystemError``) and lets the model be saved whole.
+    Once a signal stopped the run, the process ignores both signals when it exits (see :func:`_ignore_at_exit`).
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
         self.received: int | None = None
+        self.saving = False
+        self._deferred = False
         self._previous: dict[int, Any] = {}
 
     def _handle(self, signum: int, frame: Any) -> None:
-        if self.received is not None:
+        if self.received is None:
+            self.received = signum
+            _ignore_at_exit()
+        elif self.saving and not self._deferred:
+            self._deferred = True
+        else:
             raise KeyboardInterrupt
-        self.received = signum
 
     def __enter__(self) -> _StopOnSignal:
         if threading.current_thread() is threading.main_thread():  # signal handlers can only be set there
@@ -136,6 +147,28 @@ class _StopOnSignal:
     def exit_status(self) -> int:
         """``128 + signal number``, as a shell reports a process killed by it: 130 (SIGINT), 143 (SIGTERM)."""
         return 128 + int(self.received or signal.SIGINT)
+
+
+@functools.cache
+def _ignore_at_exit() -> None:
+    """Ignore SIGINT and SIGTERM once the interpreter exits (registered once, by the first signal of a run).
+
+    After the one-line message the process still takes a moment to shut down (torch, numba), and Python
+    resets its handlers to the default there: a second Ctrl-C would then kill it by the signal (status -2)
+    instead of the 130/143 the interrupted run returns.
+    """
+
+    def ignore() -> None:
+        with contextlib.suppress(ValueError, OSError):  # not the main thread: nothing to do
+            for sig in _StopOnSignal.SIGNALS:
+                signal.signal(sig, signal.SIG_IGN)
+
+    # threading's exit hooks run first, before the threads of thread pools are joined (which can take a while)
+    register = getattr(threading, "_register_atexit", atexit.register)
+    try:
+        register(ignore)
+    except RuntimeError:  # threading is shutting down already
+        ignore()
 
 
 def _stop_callback(stop: _StopOnSignal) -> Any:
@@ -160,21 +193,46 @@ def _npz_path(path: str) -> Path:
     return p if p.suffix == ".npz" else p.with_name(p.name + ".npz")
 
 
+def _check_folder(folder: str | os.PathLike) -> None:
+    """:func:`check_writable_folder`, whose ``Path.exists`` raises on a name too long to stat: one line too."""
+    try:
+        check_writable_folder(folder)
+    except OSError as e:
+        raise ValueError(f"cannot write to {folder}: {e.strerror or e}") from None
+
+
+def _check_file(path: Path, flag: str, given: str) -> None:
+    """``path`` (the file of ``flag given``) is not a folder, its folder can be written, and so can its name
+    (one longer than the file system allows is refused here, not after training).
+
+    :raises ValueError: one line saying why not.
+    """
+    if os.path.isdir(path):  # os.path does not raise, e.g. on a name too long to stat
+        raise ValueError(f"{flag} {given} is a folder, not a file")
+    _check_folder(path.parent)
+    check_writable(path)
+
+
 def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
     """Check every output path before anything is trained; returns the model, checkpoint and replay paths
     (the checkpoint folder even with ``--checkpoint-every 0``: a run resumed from it removes it at the end).
 
     :raises ValueError: one line for the first path that cannot be written.
     """
+    for flag, given in (("--save", args.save), ("--save-replay", args.save_replay), ("--checkpoint-dir", args.checkpoint_dir)):
+        if given is not None and not given:
+            raise ValueError(f"{flag}: the path is empty")
     save = _model_path(args.save)
-    if save.is_dir():
-        raise ValueError(f"--save {args.save} is a folder, not a model file")
-    check_writable_folder(save.parent)
+    _check_file(save, "--save", args.save)
     ckpt_dir = Path(args.checkpoint_dir) if args.checkpoint_dir else save.with_name(save.stem + ".ckpt")
     if args.checkpoint_every:
-        if ckpt_dir.exists() and not ckpt_dir.is_dir():
+        if os.path.lexists(ckpt_dir) and not os.path.isdir(ckpt_dir):
             raise ValueError(f"the checkpoint folder {ckpt_dir} is a file")
-        check_writable_folder(ckpt_dir if ckpt_dir.is_dir() else ckpt_dir.parent)
+        if os.path.isdir(ckpt_dir):
+            _check_folder(ckpt_dir)
+        else:  # not made before training; its name is tried as a file's (e.g. one too long)
+            _check_folder(ckpt_dir.parent)
+            check_writable(ckpt_dir)
         resuming_it = args.resume is not None and Path(args.resume).resolve() == ckpt_dir.resolve()
         if TrainingCheckpoint(ckpt_dir).exists() and not resuming_it:
             raise ValueError(
@@ -184,9 +242,7 @@ def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
     replay = None
     if args.save_replay:
         replay = _npz_path(args.save_replay)
-        if replay.is_dir():
-            raise ValueError(f"--save-replay {args.save_replay} is a folder")
-        check_writable_folder(replay.parent)
+        _check_file(replay, "--save-replay", args.save_replay)
     if args.resume is not None and not os.path.exists(args.resume):
         raise ValueError(f"--resume {args.resume}: no such checkpoint folder or model file")
     if args.load_replay is not None:
@@ -194,6 +250,9 @@ def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
             raise ValueError("--load-replay goes with --resume MODEL.zip (a checkpoint folder holds its replay)")
         if not os.path.isfile(args.load_replay):
             raise ValueError(f"--load-replay {args.load_replay}: no such file")
+    tb = args.tensorboard_log or ("runs" if args.wandb else None)
+    if tb:
+        _check_folder(tb)  # SB3 would make it only inside learn, after the env and model are built
     return save, ckpt_dir, replay
 
 
@@ -291,7 +350,6 @@ def run(args: argparse.Namespace) -> int:
     # --total-timesteps is the run's total: a resumed run plays what is left, so it ends where the
     # uninterrupted one would
     todo = args.total_timesteps - (model.num_timesteps if args.resume else 0)
-    status = 0
     with _StopOnSignal() as stop:
         callbacks.append(_stop_callback(stop))
         try:
@@ -311,21 +369,26 @@ def run(args: argparse.Namespace) -> int:
             # a second signal raised inside a numba kernel surfaces as "returned a result with an exception set"
             if stop.received is None:
                 raise
+        # from here a second signal waits for the files (and the handlers stay until the run returns): the
+        # model is written whole, and the run ends with the one-line message and 130/143
+        stop.saving = True
         if stop.received is not None:
-            name = signal.Signals(stop.received).name
-            print(f"sb3-r2 train: interrupted ({name}), saving the model as it is")
-            status = stop.exit_status
+            print(f"sb3-r2 train: interrupted ({signal.Signals(stop.received).name}), saving the model as it is")
+        stopped_before_save = stop.received is not None
         with atomic_path(save) as tmp:
             model.save(tmp)
         if replay_path is not None:
             with atomic_path(replay_path) as tmp:
                 model.save_replay_buffer(tmp)
-    resumed_own = resume_ckpt and Path(args.resume).resolve() == ckpt_dir.resolve()
-    if status == 0 and (args.checkpoint_every or resumed_own):
-        checkpoint.remove()  # the run is complete: the model (and --save-replay) hold its final state
-    elif status and checkpoint.exists():
-        print(f"sb3-r2 train: continue exactly from the last completed iteration with --resume {checkpoint.folder}")
-    print(f"trained {model.num_timesteps} moves in {time.perf_counter() - t0['wall']:.0f} s; wrote {save}")
-    if run_ is not None:
-        run_.finish()
+        if stop.received is not None and not stopped_before_save:
+            print(f"sb3-r2 train: interrupted ({signal.Signals(stop.received).name}) while saving the model")
+        status = 0 if stop.received is None else stop.exit_status
+        resumed_own = resume_ckpt and Path(args.resume).resolve() == ckpt_dir.resolve()
+        if status == 0 and (args.checkpoint_every or resumed_own):
+            checkpoint.remove()  # the run is complete: the model (and --save-replay) hold its final state
+        elif status and checkpoint.exists():
+            print(f"sb3-r2 train: continue exactly from the last completed iteration with --resume {checkpoint.folder}")
+        print(f"trained {model.num_timesteps} moves in {time.perf_counter() - t0['wall']:.0f} s; wrote {save}")
+        if run_ is not None:
+            run_.finish()
     return status
