@@ -214,7 +214,10 @@ def test_a_crafted_tensor_file_is_refused(saved, marker, tmp_path):
     for load in (lambda: R2Zero.load(bad, device="cpu"), lambda: R2Zero.warm_start(bad, _env(6), device="cpu")):
         with pytest.raises(ValueError, match="not plain weights") as err:
             load()
-        assert "\n" not in str(err.value)
+        msg = str(err.value)
+        # our own line, not torch's advice to load it with weights_only=False
+        assert "\n" not in msg and "cannot be loaded safely" in msg and "can run code" in msg
+        assert "weights_only" not in msg and "succeed" not in msg and "\x1b" not in msg
     assert not marker.exists()
 
 
@@ -494,9 +497,22 @@ def test_a_pickled_replay_is_refused_without_unpickling(tmp_path, marker):
     evil = tmp_path / "d.pkl"
     evil.write_bytes(pickle.dumps(Touch(marker)))
     model = R2Zero("SetPolicy", _env(), device="cpu", **TINY)
-    with pytest.raises(ValueError, match="not an R2Zero replay file") as err:
+    with pytest.raises(UnsafeFileError, match="not an R2Zero replay file") as err:
         model.load_replay_buffer(evil)
-    assert not marker.exists() and "\n" not in str(err.value)
+    msg = str(err.value)
+    assert not marker.exists() and "\n" not in msg
+    # our own line, not numpy's advice to load it with allow_pickle= or pickle.load()
+    assert "needs unpickling, which can run code" in msg and "trust_pickle=True (--trust-pickle) only if you trust" in msg
+    assert "allow_pickle" not in msg and "pickle.load" not in msg
+
+
+@pytest.mark.parametrize("content", [b"hello, not a replay", pickle.dumps([1, 2], protocol=0)])
+def test_a_file_that_is_no_npz_is_refused_without_numpys_pickle_hint(tmp_path, content):
+    (tmp_path / "d.npz").write_bytes(content)
+    model = R2Zero("SetPolicy", _env(), device="cpu", **TINY)
+    with pytest.raises(ValueError, match="not an R2Zero replay file .*: neither an .npz archive") as err:
+        model.load_replay_buffer(tmp_path / "d.npz")
+    assert "allow_pickle" not in str(err.value)
 
 
 def test_a_legacy_pickled_replay_loads_when_trusted(tmp_path):

@@ -16,6 +16,7 @@ from typing import IO, Any
 import numpy as np
 
 from sb3_r2.common.files import atomic_write
+from sb3_r2.common.serialization import UnsafeFileError
 
 __all__ = ["REPLAY_FORMAT", "GameReplay", "is_pickle"]
 
@@ -93,13 +94,24 @@ class GameReplay:
         """Read a file written by :meth:`save` with ``allow_pickle=False``, checking every array.
 
         :raises FileNotFoundError: no such file.
-        :raises ValueError: not such a file (e.g. a pickle written by an older version), or inconsistent arrays.
+        :raises UnsafeFileError: a pickle (e.g. a replay written by an older version), which this never unpickles.
+        :raises ValueError: not such a file, or inconsistent arrays.
         """
         src = os.fspath(file) if isinstance(file, (str, os.PathLike)) else "<stream>"
         if isinstance(file, (str, os.PathLike)) and not os.path.isfile(file):
             if not os.path.exists(file):
                 raise FileNotFoundError(f"replay file {src} not found")
             raise ValueError(f"{src} is not a file")
+        try:
+            pickled = is_pickle(file)
+        except OSError as e:
+            raise ValueError(f"cannot read the replay file {src} ({e.strerror or e})") from None
+        if pickled:  # numpy's own message would advise allow_pickle=True or pickle.load()
+            raise UnsafeFileError(
+                f"{src} is not an R2Zero replay file (.npz) but a pickle (e.g. a replay of an older version): "
+                "reading it needs unpickling, which can run code; pass trust_pickle=True (--trust-pickle) "
+                "only if you trust this file"
+            )
         try:
             npz = np.load(file, allow_pickle=False)
             if not isinstance(npz, np.lib.npyio.NpzFile):
@@ -112,7 +124,10 @@ class GameReplay:
         except FileNotFoundError:
             raise
         except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
-            raise ValueError(f"{src} is not an R2Zero replay file (.npz written by save_replay_buffer): {e}") from None
+            why = str(e)
+            if "allow_pickle" in why:  # numpy's hint to unpickle: neither .npz nor .npy, or object arrays in one
+                why = "neither an .npz archive nor plain arrays"
+            raise ValueError(f"{src} is not an R2Zero replay file (.npz written by save_replay_buffer): {why}") from None
         try:
             return cls._from_arrays(arr)
         except ValueError as e:

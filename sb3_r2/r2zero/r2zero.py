@@ -79,6 +79,15 @@ class _Slot:
         self.pis: list[np.ndarray] = []
 
 
+
+def _unsafe_tensors_message(src: str) -> str:
+    """Why a model whose ``.pth`` entries torch's ``weights_only`` reader refused does not load: our own line,
+    not torch's, whose advice (``weights_only=False``) is to unpickle it."""
+    return (
+        f"{src}: its tensors (.pth) are not plain weights but pickled objects, and unpickling can run code: "
+        "this file cannot be loaded safely (trust_pickle=True does not unpickle tensors either)"
+    )
+
 class R2Zero(BaseAlgorithm):
     """Ranked Reward (R2) self-play with MCTS (Laterre et al. 2018, Algorithm 1).
 
@@ -383,8 +392,8 @@ class R2Zero(BaseAlgorithm):
         cls._check_saved_settings(raw, objs, kwargs, src)
         try:
             model = super().load(io.BytesIO(blob), env=env, device=device, custom_objects=objs, **kwargs)
-        except pickle.UnpicklingError as e:  # a .pth that torch's weights_only reader refused
-            raise ValueError(f"{src}: its tensors are not plain weights ({str(e).splitlines()[0]})") from None
+        except pickle.UnpicklingError:  # a .pth that torch's weights_only reader refused
+            raise ValueError(_unsafe_tensors_message(src)) from None
         except RuntimeError as e:
             lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
             if not lines or not lines[0].startswith("Error(s) in loading state_dict"):
@@ -437,8 +446,8 @@ class R2Zero(BaseAlgorithm):
         cls._check_saved_settings(raw, objs, kwargs, src)
         try:
             data, params, _ = load_from_zip_file(io.BytesIO(blob), device="cpu", custom_objects=objs)
-        except pickle.UnpicklingError as e:
-            raise ValueError(f"{src}: its tensors are not plain weights ({str(e).splitlines()[0]})") from None
+        except pickle.UnpicklingError:
+            raise ValueError(_unsafe_tensors_message(src)) from None
         if data is None or params is None or "policy" not in params or "observation_space" not in data:
             raise ValueError(f"{src} is not a saved R2Zero model")
         saved_obs = data["observation_space"]
