@@ -225,7 +225,7 @@ def cell_model(
 ) -> str:
     """Train (or resume, or reuse) the R2Zero model for ``dim``-D instances of ``n`` items; its path.
 
-    :param trust_pickle: let a checkpoint of an older version, which needs unpickling, resume (``--trust-pickle``).
+    :param trust_pickle: let a warm-start model or checkpoint that needs unpickling load (``--trust-pickle``).
     """
     from sb3_r2.r2zero.sizes import train_for_size
 

@@ -248,3 +248,16 @@ def test_benchmark_trains_a_model_per_size(tiny_model, tmp_path, monkeypatch, ca
     (out / "models" / "3d_4.json").unlink()
     monkeypatch.setattr("sb3_r2.benchmark.cell_model", lambda *a, **k: str(tmp_path / "missing.zip"))
     assert main(argv) == 2
+
+
+def test_benchmark_with_a_corrupt_training_record_is_one_line_naming_it(tiny_model, tmp_path, monkeypatch, capsys):
+    init, _ = tiny_model
+    monkeypatch.setattr("sb3_r2.r2zero.solve.default_model_path", lambda dim: init)
+    out = tmp_path / "bench"
+    (out / "models").mkdir(parents=True)
+    (out / "models" / "3d_4.json").write_text("")
+    argv = ["benchmark", "--out", str(out), "--dims", "3", "--sizes", "4", "--count", "1", "--methods", "r2"]
+    argv += ["--simulations", "2", "--train-budget", "1", "--train-clock", "wall", "--no-figures", "--workers", "1"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "3d_4.json is not a training record" in err and "remove it" in err

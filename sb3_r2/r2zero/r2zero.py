@@ -79,7 +79,6 @@ class _Slot:
         self.pis: list[np.ndarray] = []
 
 
-
 def _unsafe_tensors_message(src: str) -> str:
     """Why a model whose ``.pth`` entries torch's ``weights_only`` reader refused does not load: our own line,
     not torch's, whose advice (``weights_only=False``) is to unpickle it."""
@@ -87,6 +86,7 @@ def _unsafe_tensors_message(src: str) -> str:
         f"{src}: its tensors (.pth) are not plain weights but pickled objects, and unpickling can run code: "
         "this file cannot be loaded safely (trust_pickle=True does not unpickle tensors either)"
     )
+
 
 class R2Zero(BaseAlgorithm):
     """Ranked Reward (R2) self-play with MCTS (Laterre et al. 2018, Algorithm 1).
