@@ -23,6 +23,7 @@ from stable_baselines3.common import save_util
 from sb3_r2 import R2Zero
 from sb3_r2.baselines import SolveOptions, supervised
 from sb3_r2.cli import main
+from sb3_r2.common.checkpoint import TrainingCheckpoint
 from sb3_r2.common.files import atomic_write
 from sb3_r2.common.serialization import (
     FORMAT_KEY,
@@ -179,14 +180,16 @@ def test_cli_train_trust_pickle_loads_the_crafted_model(crafted, marker, tmp_pat
 
 def test_train_for_size_refuses_a_crafted_checkpoint_and_init(crafted, marker, tmp_path):
     target = tmp_path / "models" / "2d_5.zip"
-    partial, _, meta = sizes._paths(target)
-    partial.parent.mkdir()
-    partial.write_bytes(crafted.read_bytes())
-    meta.write_text(json.dumps({"done": False, "spent_s": 0.0, "wall_s": 0.0}))
+    folder = sizes.checkpoint_folder(target)
+    folder.mkdir(parents=True)
+    (folder / "iter-000001.zip").write_bytes(crafted.read_bytes())
+    (folder / "iter-000001.replay.npz").write_bytes(b"")
+    progress = {"format": 1, "iteration": 1, "num_timesteps": 4, "games": 1, "model": "iter-000001.zip"}
+    progress |= {"replay": "iter-000001.replay.npz", "dim": 2, "n_items": 5, "side": 10, "spent_s": 0.0, "wall_s": 0.0}
+    (folder / "progress.json").write_text(json.dumps(progress))
     with pytest.raises(UnsafeFileError, match="'evil'"):
         sizes.train_for_size(target, dim=2, n_items=5, budget_s=1.0, n_simulations=2)
-    partial.unlink()
-    meta.unlink()
+    TrainingCheckpoint(folder).remove()
     with pytest.raises(UnsafeFileError, match="'evil'"):
         sizes.train_for_size(target, dim=2, n_items=5, budget_s=1.0, n_simulations=2, init=crafted)
     assert not marker.exists()
@@ -211,7 +214,10 @@ def test_a_crafted_tensor_file_is_refused(saved, marker, tmp_path):
     for load in (lambda: R2Zero.load(bad, device="cpu"), lambda: R2Zero.warm_start(bad, _env(6), device="cpu")):
         with pytest.raises(ValueError, match="not plain weights") as err:
             load()
-        assert "\n" not in str(err.value)
+        msg = str(err.value)
+        # our own line, not torch's advice to load it with weights_only=False
+        assert "\n" not in msg and "cannot be loaded safely" in msg and "can run code" in msg
+        assert "weights_only" not in msg and "succeed" not in msg and "\x1b" not in msg
     assert not marker.exists()
 
 
@@ -491,9 +497,22 @@ def test_a_pickled_replay_is_refused_without_unpickling(tmp_path, marker):
     evil = tmp_path / "d.pkl"
     evil.write_bytes(pickle.dumps(Touch(marker)))
     model = R2Zero("SetPolicy", _env(), device="cpu", **TINY)
-    with pytest.raises(ValueError, match="not an R2Zero replay file") as err:
+    with pytest.raises(UnsafeFileError, match="not an R2Zero replay file") as err:
         model.load_replay_buffer(evil)
-    assert not marker.exists() and "\n" not in str(err.value)
+    msg = str(err.value)
+    assert not marker.exists() and "\n" not in msg
+    # our own line, not numpy's advice to load it with allow_pickle= or pickle.load()
+    assert "needs unpickling, which can run code" in msg and "trust_pickle=True (--trust-pickle) only if you trust" in msg
+    assert "allow_pickle" not in msg and "pickle.load" not in msg
+
+
+@pytest.mark.parametrize("content", [b"hello, not a replay", pickle.dumps([1, 2], protocol=0)])
+def test_a_file_that_is_no_npz_is_refused_without_numpys_pickle_hint(tmp_path, content):
+    (tmp_path / "d.npz").write_bytes(content)
+    model = R2Zero("SetPolicy", _env(), device="cpu", **TINY)
+    with pytest.raises(ValueError, match="not an R2Zero replay file .*: neither an .npz archive") as err:
+        model.load_replay_buffer(tmp_path / "d.npz")
+    assert "allow_pickle" not in str(err.value)
 
 
 def test_a_legacy_pickled_replay_loads_when_trusted(tmp_path):
