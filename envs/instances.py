@@ -22,12 +22,13 @@ import json
 import math
 import os
 import reprlib
+import stat
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from sb3_r2.common.files import write_json_atomic
+from sb3_r2.common.files import file_kind, write_json_atomic
 
 __all__ = [
     "INSTANCES_FORMAT",
@@ -143,16 +144,62 @@ def parse_items(raw: Any, dim: int, *, path: str | os.PathLike | None = None, wh
     return np.asarray(raw, dtype=np.int64).reshape(-1, dim)
 
 
-def _read_json(path: str | os.PathLike, fmt: str) -> dict[str, Any]:
+class _DuplicateKeyError(Exception):
+    def __init__(self, key: str) -> None:
+        super().__init__(key)
+        self.key = key
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``object_pairs_hook`` refusing a key twice in one object: ``json`` keeps the last silently, so a file
+    holding two ``"items"`` would be read as one of them, without a word."""
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        seen: set[str] = set()
+        for key, _ in pairs:
+            if key in seen:
+                raise _DuplicateKeyError(key)
+            seen.add(key)
+    return out
+
+
+def _open_regular(path: str | os.PathLike):
+    """Open ``path`` for reading as text, refusing anything but a regular file (symbolic links followed): reading
+    ``/dev/zero`` never ends, and a FIFO blocks until someone writes to it.
+
+    :raises InstanceFileError: one line naming the file.
+    """
     try:
-        with open(path, encoding="utf-8") as f:
-            data = json.load(f)
+        mode = os.stat(path).st_mode
+        if not stat.S_ISREG(mode):
+            raise _fail(path, "", f"not a regular file ({file_kind(mode)})")
+        # O_NONBLOCK: were it swapped for a FIFO since the stat, the open would block; fstat then refuses it
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except OSError as e:
         raise _fail(path, "", f"cannot read file ({e.strerror or e})") from None
-    except RecursionError:
-        raise _fail(path, "", "not valid JSON (nested too deeply)") from None
-    except (ValueError, UnicodeDecodeError) as e:  # ValueError: JSONDecodeError, or an int of too many digits
-        raise _fail(path, "", f"not valid JSON ({e})") from None
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        raise _fail(path, "", f"not a regular file ({file_kind(mode)})")
+    if hasattr(os, "set_blocking"):
+        os.set_blocking(fd, True)
+    return open(fd, encoding="utf-8")
+
+
+def _read_json(path: str | os.PathLike, fmt: str) -> dict[str, Any]:
+    with _open_regular(path) as f:
+        try:
+            data = json.load(f, object_pairs_hook=_unique_keys)
+        except OSError as e:
+            raise _fail(path, "", f"cannot read file ({e.strerror or e})") from None
+        except MemoryError:
+            raise _fail(path, "", "too large to read (out of memory)") from None
+        except RecursionError:
+            raise _fail(path, "", "not valid JSON (nested too deeply)") from None
+        except _DuplicateKeyError as e:
+            raise _fail(path, "", f"a JSON object holds the key {_short(e.key)} twice") from None
+        except (ValueError, UnicodeDecodeError) as e:  # ValueError: JSONDecodeError, or an int of too many digits
+            raise _fail(path, "", f"not valid JSON ({e})") from None
     if not isinstance(data, dict):
         raise _fail(path, "", "top level must be a JSON object")
     if data.get("format") != fmt:
@@ -248,6 +295,9 @@ def _read_appended(path: str | os.PathLike) -> tuple[dict[str, Any] | None, list
     from the file, so the next append starts a fresh line."""
     if not os.path.exists(path):
         return None, []
+    mode = os.stat(path).st_mode
+    if not stat.S_ISREG(mode):  # a FIFO would block the read, a device never end it
+        raise _fail(path, "", f"not a regular file ({file_kind(mode)})")
     with open(path, "rb") as f:
         data = f.read()
     lines = data.split(b"\n")

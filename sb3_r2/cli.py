@@ -17,7 +17,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, replace
-from functools import partial
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +38,7 @@ from sb3_r2.envs.instances import (
     save_solutions,
 )
 
-__all__ = ["MODEL_METHODS", "main", "model_sha256", "partial_path", "solve_instances", "solve_to_file"]
+__all__ = ["MODEL_METHODS", "main", "model_path", "model_sha256", "partial_path", "solve_instances", "solve_to_file"]
 
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("sb3_r2.r2zero.cli", "train an R2Zero model (Algorithm 1)"),
@@ -78,25 +78,57 @@ def _is_interrupt(e: BaseException) -> bool:
     return False
 
 
+#: the signals ``solve`` stops on, keeping what it has solved: Ctrl-C, and ``kill``'s default (a batch system's)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+#: the signals received in the innermost :func:`_recording_interrupts` block (``None`` outside one)
+_received: list[int] | None = None
+
+
 @contextlib.contextmanager
-def _recording_sigint() -> Iterator[list[int]]:
-    """Within the block, Ctrl-C raises KeyboardInterrupt as usual (so a long instance stops at once) and is also
-    recorded in the yielded list, so that whatever exception it turns into on its way out is known to be it."""
+def _recording_interrupts() -> Iterator[list[int]]:
+    """Within the block, Ctrl-C and SIGTERM raise KeyboardInterrupt (so a long instance stops at once; SIGTERM would
+    otherwise kill the process without a word) and are also recorded in the yielded list, so that whatever exception
+    one turns into on its way out is known to be it, and which signal it was. The previous handlers are restored
+    after the block.
+
+    A KeyboardInterrupt raised inside a ctypes callback (llvmlite's, while numba compiles) cannot propagate: Python
+    prints it as "Exception ignored" and goes on. That print is suppressed here, and :func:`_stop_if_interrupted`
+    (called after each solved instance) raises it again."""
+    global _received
     got: list[int] = []
 
     def handler(signum: int, frame: object) -> None:
         got.append(signum)
         raise KeyboardInterrupt
 
+    previous_hook = sys.unraisablehook
+
+    def unraisable(u: Any) -> None:
+        if not (got and isinstance(u.exc_value, KeyboardInterrupt)):
+            previous_hook(u)
+
+    before: dict[int, Any] = {}
     try:
-        before = signal.signal(signal.SIGINT, handler)
+        for sig in STOP_SIGNALS:
+            before[sig] = signal.signal(sig, handler)
     except ValueError:  # not the main thread: signals go elsewhere
         yield got
         return
+    outer, _received, sys.unraisablehook = _received, got, unraisable
     try:
         yield got
     finally:
-        signal.signal(signal.SIGINT, before)
+        for sig, h in before.items():
+            signal.signal(sig, h)
+        _received, sys.unraisablehook = outer, previous_hook
+
+
+def _stop_if_interrupted() -> None:
+    """Raise the KeyboardInterrupt of a signal :func:`_recording_interrupts` recorded but that was swallowed."""
+    if _received:
+        raise KeyboardInterrupt
 
 
 def add_solve_options(p: argparse.ArgumentParser) -> None:
@@ -214,6 +246,10 @@ def solve_instances(
     :raises RuntimeError: if a method returns an infeasible packing (a bug: never written to a file).
     """
     get_method(method)  # an unknown method or a missing extra fails here, before any process starts
+    # once here, before the progress bar (a method refusing the dimension fails in one line), and before any worker:
+    # an error a worker's initializer raises (a refused model file) reaches the parent only as BrokenProcessPool,
+    # without its message
+    _warm_up(method, instances.dim, opts)
     n = len(instances)
     bar = None
     if progress:
@@ -231,16 +267,11 @@ def solve_instances(
 
     try:
         if jobs <= 1 or n <= 1:
-            _warm_up(method, instances.dim, opts)
             for k, (iid, items) in enumerate(zip(instances.ids, instances.items)):
                 done(k, _solve_one(method, instances.dim, opts, iid, items))
         else:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor, as_completed
-
-            # once here too: an error a worker's initializer raises (a refused model file) reaches the parent only
-            # as BrokenProcessPool, without its message
-            _warm_up(method, instances.dim, opts)
 
             # spawn: torch and OpenMP do not survive fork in a process that has used them
             with ProcessPoolExecutor(
@@ -271,21 +302,36 @@ def partial_path(path: str | os.PathLike) -> str:
     return os.fspath(path).removesuffix(".json") + ".partial.jsonl"
 
 
-def model_sha256(method: str, dim: int, opts: SolveOptions) -> str | None:
-    """The SHA-256 of the model file ``method`` reads (``opts.model``, or its default for ``dim``); ``None`` for a
-    method without a model. A resumed run compares it, so a model retrained in place is noticed.
+def model_path(method: str, dim: int, opts: SolveOptions) -> str | os.PathLike | None:
+    """The model file ``method`` reads: ``opts.model``, or its default for ``dim``; ``None`` for a method without a
+    model.
 
-    :raises FileNotFoundError: when the model file is missing.
+    :raises FileNotFoundError: when the method's default model is not installed.
     """
     if method not in MODEL_METHODS:
         return None
-    if opts.model is None:
-        module, func = MODEL_METHODS[method].split(":")
-        path: str | os.PathLike = getattr(importlib.import_module(module), func)(dim)
-    else:
-        path = opts.model
-    if not os.path.isfile(path):
+    if opts.model is not None:
+        return opts.model
+    module, func = MODEL_METHODS[method].split(":")
+    return getattr(importlib.import_module(module), func)(dim)
+
+
+def model_sha256(method: str, dim: int, opts: SolveOptions) -> str | None:
+    """The SHA-256 of the model file ``method`` reads (:func:`model_path`); ``None`` for a method without a model.
+    A resumed run compares it, so a model retrained in place is noticed.
+
+    :raises FileNotFoundError: when the model file is missing.
+    :raises ValueError: when it is a folder, or not a regular file (a FIFO would block the read).
+    """
+    path = model_path(method, dim, opts)
+    if path is None:
+        return None
+    if os.path.isdir(path):
+        raise ValueError(f"model {path} is a folder, not a model file")
+    if not os.path.exists(path):
         raise FileNotFoundError(f"model file {path} not found")
+    if not os.path.isfile(path):
+        raise ValueError(f"model {path} is not a regular file")
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -310,8 +356,9 @@ def solve_to_file(
     times measured when they were solved). The partial file's header names the method, ``opts`` and the SHA-256
     of the model file a model method reads; resuming with others is refused (a header with no solution after it
     is replaced instead), and a kept packing that does not fit its instance (another instances file with the
-    same ids) is an error. The partial file is removed once ``path`` is written. ``path`` and the partial file
-    are checked to be writable before anything is solved.
+    same ids) is an error. The partial file is removed once ``path`` is written, and when the run fails (or is
+    interrupted) before it holds any solution. ``path`` and the partial file are checked to be writable (regular
+    files, or new) before anything is solved.
 
     :param progress: a progress bar, and a line saying how many instances are resumed.
     :param jobs: as in :func:`solve_instances`; not part of the header (the packings do not depend on it).
@@ -331,7 +378,8 @@ def solve_to_file(
         run["model_sha256"] = sha
     items = dict(zip(instances.ids, instances.items))
     have: dict[str, Solution] = {}
-    for s in open_appended_solutions(part, instances.dim, run):
+    held = open_appended_solutions(part, instances.dim, run)
+    for s in held:
         if s.id not in items:
             continue
         errors = check_packing(items[s.id], s.positions, s.sizes, support=opts.support)
@@ -344,12 +392,26 @@ def solve_to_file(
     if kept and progress:
         print(f"{os.path.basename(path)}: resuming, {kept} of {len(instances)} instances already solved", file=sys.stderr)
     todo = [k for k, iid in enumerate(instances.ids) if iid not in have]
-    if todo:
-        rest = InstanceSet(instances.dim, [instances.items[k] for k in todo], [instances.ids[k] for k in todo])
-        for s in solve_instances(rest, method, opts, progress=progress, jobs=jobs, on_solution=partial(append_solution, part)):
-            have[s.id] = s
-    sols = [have[iid] for iid in instances.ids]
-    save_solutions(path, instances.dim, method, sols)
+    appending = False
+
+    def keep(s: Solution) -> None:
+        nonlocal appending
+        appending = True  # before the write: a file that an interrupted append may have reached is kept
+        append_solution(part, s)
+        _stop_if_interrupted()
+
+    try:
+        if todo:
+            rest = InstanceSet(instances.dim, [instances.items[k] for k in todo], [instances.ids[k] for k in todo])
+            for s in solve_instances(rest, method, opts, progress=progress, jobs=jobs, on_solution=keep):
+                have[s.id] = s
+        sols = [have[iid] for iid in instances.ids]
+        save_solutions(path, instances.dim, method, sols)
+    except BaseException:
+        if not held and not appending:  # only the header: nothing to resume, so nothing is left behind
+            with contextlib.suppress(OSError):
+                os.remove(part)
+        raise
     os.remove(part)
     return sols, kept
 
@@ -380,23 +442,47 @@ def _same_file(a: str, b: str) -> bool:
         return False
 
 
+def _refuse_overwriting(inputs: list[tuple[str, str | os.PathLike]], out: str) -> None:
+    """Refuse an ``--out`` (or its partial file) that is one of the ``(what, path)`` files ``solve`` reads.
+
+    :raises CliError: naming the input and which output it is.
+    """
+    part = partial_path(out)
+    for what_in, path in inputs:
+        for target, what_out in ((out, "--out"), (part, f"the partial file of --out ({part})")):
+            if out and _same_file(os.fspath(path), target):
+                name = os.fspath(path)
+                raise CliError(f"{what_in} {name} is {what_out}, which solving would overwrite: choose another --out")
+
+
 def _cmd_solve(args: argparse.Namespace) -> int:
     part = partial_path(args.out)
-    for target, what in ((args.out, "--out"), (part, f"the partial file of --out ({part})")):
-        if args.out and _same_file(args.instances, target):
-            raise CliError(f"--instances {args.instances} is {what}, which solving would overwrite: choose another --out")
+    # any --model, even one the method does not read: a path given as a model is not a solutions file
+    _refuse_overwriting([("--instances", args.instances)] + ([("--model", args.model)] if args.model else []), args.out)
     instances = load_instances(args.instances)
     opts = options_from_args(args)
-    with _recording_sigint() as interrupted:
+    if args.model is None:
+        try:
+            default = model_path(args.method, instances.dim, opts)
+        except FileNotFoundError:  # not installed: reported when the model is read
+            default = None
+        if default is not None:
+            _refuse_overwriting([(f"the default model of {args.method}", default)], args.out)
+    with _recording_interrupts() as interrupted:
         try:
             progress = not args.quiet and len(instances) > 1
             sols, kept = solve_to_file(args.out, instances, args.method, opts, progress=progress, jobs=args.jobs)
         except BaseException as e:
             if not (interrupted or _is_interrupt(e)):
                 raise
-            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C does not cut the message short
-            print(f"sb3-r2 solve: interrupted; solved instances are kept in {part}, the same command resumes", file=sys.stderr)
-            return 130
+            for sig in STOP_SIGNALS:  # a second Ctrl-C does not cut the message short (the handlers are restored after)
+                signal.signal(sig, signal.SIG_IGN)
+            if os.path.exists(part):
+                line = f"solved instances are kept in {part}, the same command resumes"
+            else:  # solve_to_file removed a partial file holding no solution
+                line = "no instance was solved, nothing was written"
+            print(f"sb3-r2 solve: interrupted; {line}", file=sys.stderr)
+            return 128 + (interrupted[0] if interrupted else signal.SIGINT)
     rewards = np.array([score(s) for s in sols])
     secs = np.array([s.seconds for s in sols])
     print(

@@ -167,15 +167,27 @@ def _fail_after(monkeypatch, k: int, exc: BaseException) -> None:
 
 
 def test_a_header_only_partial_file_does_not_block_the_corrected_rerun(tmp_path, instances_file, monkeypatch):
-    """A run that fails before its first solution leaves the header alone; a rerun with other settings replaces it."""
+    """A run that fails before its first solution leaves no partial file; one left by an older version (a header
+    alone) is replaced by a rerun with other settings."""
     out = tmp_path / "sol.json"
     argv = ["solve", "--method", "random", "--instances", str(instances_file), "--out", str(out), "--quiet"]
-    with monkeypatch.context() as m:
-        _fail_after(m, 0, RuntimeError("a failure before the first solution"))
+    for exc in (RuntimeError("a failure before the first solution"), KeyboardInterrupt()):
+        with monkeypatch.context() as m:
+            _fail_after(m, 0, exc)
+            if isinstance(exc, KeyboardInterrupt):
+                assert main([*argv, "--seed", "5"]) == 130
+            else:
+                with pytest.raises(RuntimeError):
+                    main([*argv, "--seed", "5"])
+        assert sorted(os.listdir(tmp_path)) == ["inst.json"]
+    with open(partial_path(out), "w") as f:
+        f.write(json.dumps({"format": PARTIAL_FORMAT, "run": {"method": "random", "dim": 2, "options": {"seed": 5}}}) + "\n")
+    with monkeypatch.context() as m:  # a failure after a solution keeps the file
+        _fail_after(m, 1, RuntimeError("a failure after the first solution"))
         with pytest.raises(RuntimeError):
-            main([*argv, "--seed", "5"])
-    header = json.loads(open(partial_path(out)).read())
-    assert header["format"] == PARTIAL_FORMAT and header["run"]["options"]["seed"] == 5
+            main([*argv, "--seed", "6"])
+    lines = open(partial_path(out)).read().splitlines()
+    assert len(lines) == 2 and json.loads(lines[0])["run"]["options"]["seed"] == 6
     assert main([*argv, "--seed", "6"]) == 0
     assert len(load_solutions(out)[2]) == 3 and not os.path.exists(partial_path(out))
 

@@ -1,5 +1,6 @@
-"""Ctrl-C of ``sb3-r2 solve``: always the documented line and exit status 130, never a traceback, wherever it
-lands (also inside a numba-compiled kernel, where a KeyboardInterrupt used to come out as a SystemError)."""
+"""Ctrl-C and SIGTERM of ``sb3-r2 solve``: always the documented line and exit status 130 (143 for SIGTERM, which used
+to kill it without a word), never a traceback, wherever it lands (also inside a numba-compiled kernel, where a
+KeyboardInterrupt used to come out as a SystemError, or a ctypes callback, where it used to be printed and lost)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from sb3_r2.cli import main
+from sb3_r2 import cli
+from sb3_r2.cli import main, partial_path
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,9 +28,11 @@ def instances_3d(tmp_path_factory):
     return path
 
 
-def _interrupted_solve(instances: Path, out: Path, delay: float, jobs: int) -> tuple[int, str]:
-    """Run ``solve`` in a fresh process and send SIGINT ``delay`` seconds after its progress bar appears (the
-    solving has begun), to its whole process group as a terminal's Ctrl-C does."""
+def _interrupted_solve(
+    instances: Path, out: Path, delay: float, jobs: int, sig: int = signal.SIGINT, group: bool = True
+) -> tuple[int, str]:
+    """Run ``solve`` in a fresh process and send ``sig`` ``delay`` seconds after its progress bar appears (the
+    solving has begun), to its whole process group as a terminal's Ctrl-C does (or to it alone, as ``kill`` does)."""
     argv = ["solve", "--method", "ep", "--starts", "16", "--beam", "16", "--instances", str(instances), "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.Popen(
@@ -47,7 +51,10 @@ def _interrupted_solve(instances: Path, out: Path, delay: float, jobs: int) -> t
                 break
             seen += c
         time.sleep(delay)
-        os.killpg(proc.pid, signal.SIGINT)
+        if group:
+            os.killpg(proc.pid, sig)
+        else:
+            os.kill(proc.pid, sig)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -56,17 +63,63 @@ def _interrupted_solve(instances: Path, out: Path, delay: float, jobs: int) -> t
     return proc.returncode, seen + err
 
 
+def _check_interrupted(rc: int, err: str, out: Path, status: int, what: object) -> None:
+    lines = [line for line in err.replace("\r", "\n").splitlines() if line.strip() and not line.startswith("ep:")]
+    assert rc == status, (what, err[-2000:])
+    assert "Traceback" not in err and "Error" not in err and "Exception" not in err, (what, err[-2000:])
+    part = partial_path(out)
+    if os.path.exists(part):  # a partial file holding no solution is removed
+        assert lines == [f"sb3-r2 solve: interrupted; solved instances are kept in {part}, the same command resumes"], (
+            what,
+            err[-2000:],
+        )
+    else:
+        assert lines == ["sb3-r2 solve: interrupted; no instance was solved, nothing was written"], (what, err[-2000:])
+    assert not out.exists()
+
+
 def test_ctrl_c_is_one_line_and_130_wherever_it_lands(tmp_path, instances_3d):
     rng = random.Random(19)
     tries = [(rng.uniform(0.0, 1.5), 1) for _ in range(4)] + [(rng.uniform(0.0, 1.5), 2)]
     for k, (delay, jobs) in enumerate(tries):
         out = tmp_path / f"sol{k}.json"
         rc, err = _interrupted_solve(instances_3d, out, delay, jobs)
-        lines = [line for line in err.replace("\r", "\n").splitlines() if line.strip() and not line.startswith("ep:")]
-        assert rc == 130, (delay, jobs, err[-2000:])
-        assert "Traceback" not in err and "Error" not in err, (delay, jobs, err[-2000:])
-        assert lines == [
-            f"sb3-r2 solve: interrupted; solved instances are kept in {tmp_path / f'sol{k}.partial.jsonl'}, "
-            "the same command resumes"
-        ], (delay, jobs, err[-2000:])
-        assert not out.exists()
+        _check_interrupted(rc, err, out, 130, (delay, jobs))
+
+
+def test_sigterm_is_handled_like_ctrl_c_with_status_143(tmp_path, instances_3d):
+    kept = 0
+    for k, (delay, jobs, group) in enumerate([(1.2, 1, False), (1.2, 2, True), (0.2, 2, False)]):
+        out = tmp_path / f"sol{k}.json"
+        rc, err = _interrupted_solve(instances_3d, out, delay, jobs, signal.SIGTERM, group)
+        _check_interrupted(rc, err, out, 128 + signal.SIGTERM, (delay, jobs, group))
+        kept += os.path.exists(partial_path(out))
+    assert kept  # at least one run had solved an instance (about 0.5 s each) and kept it
+
+
+def test_a_signal_lost_in_a_ctypes_callback_still_stops_after_the_instance(tmp_path, monkeypatch, capsys):
+    """A KeyboardInterrupt raised in a ctypes callback (llvmlite's, while numba compiles) cannot propagate: Python
+    printed it ("Exception ignored on calling ctypes callback function") and went on solving every instance."""
+    import ctypes
+
+    inst = tmp_path / "inst.json"
+    assert main(["generate", "--dim", "2", "--n-items", "5", "--count", "3", "--out", str(inst)]) == 0
+    capsys.readouterr()
+    calls, real = [], cli._solve_one
+    callback = ctypes.CFUNCTYPE(None)(lambda: signal.raise_signal(signal.SIGTERM))
+
+    def solve_one(method, dim, opts, iid, items):
+        if not calls:
+            callback()  # the handler's KeyboardInterrupt is raised, and dropped, in there
+        calls.append(iid)
+        return real(method, dim, opts, iid, items)
+
+    monkeypatch.setattr(cli, "_solve_one", solve_one)
+    handlers, hook = [signal.getsignal(s) for s in cli.STOP_SIGNALS], sys.unraisablehook
+    out = tmp_path / "sol.json"
+    assert main(["solve", "--method", "lego", "--instances", str(inst), "--out", str(out), "--quiet"]) == 128 + signal.SIGTERM
+    err = capsys.readouterr().err
+    part = partial_path(out)
+    assert err.strip() == f"sb3-r2 solve: interrupted; solved instances are kept in {part}, the same command resumes"
+    assert len(calls) == 1 and len(open(part).read().splitlines()) == 2  # the header and one solution
+    assert [signal.getsignal(s) for s in cli.STOP_SIGNALS] == handlers and sys.unraisablehook is hook  # restored

@@ -3,7 +3,9 @@
 Every file sb3-r2 writes (models, replay ``D``, checkpoints, instances, solutions, records) goes through
 :func:`atomic_write` or :func:`atomic_path`: the data fills a temporary file in the target's folder, is
 flushed to disk, and then ``os.replace``\\ s the target, so a reader (or a run killed at any moment) sees the
-old file or the new one, never half of one. Light on purpose (standard library only): the envs use it too.
+old file or the new one, never half of one. Only regular files are replaced: a target that is a device, a FIFO
+or a socket (or a symbolic link to one) is refused, since the rename would put a plain file in its place (as root,
+``--out /dev/null`` would have destroyed ``/dev/null``). Light on purpose (standard library only): the envs use it too.
 """
 
 from __future__ import annotations
@@ -13,11 +15,20 @@ import json
 import os
 import re
 import secrets
+import stat
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["TEMP_NAME", "atomic_path", "atomic_write", "check_writable", "check_writable_folder", "write_json_atomic"]
+__all__ = [
+    "TEMP_NAME",
+    "atomic_path",
+    "atomic_write",
+    "check_writable",
+    "check_writable_folder",
+    "file_kind",
+    "write_json_atomic",
+]
 
 #: the names of the temporary files written here (``.NAME.PID.TOKEN.tmpSUFFIX``), to find those a kill left
 TEMP_NAME = re.compile(r"\..+\.\d+\.[0-9a-f]{8}\.tmp(\.[^.]*)?")
@@ -46,8 +57,39 @@ def _fsync_folder(folder: str) -> None:
             os.close(fd)
 
 
+def file_kind(mode: int) -> str:
+    """What a file of ``st_mode`` ``mode`` is, in words (``"a FIFO"``), for messages refusing one."""
+    for test, name in (
+        (stat.S_ISREG, "a regular file"),
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return name
+    return "a special file"
+
+
+def _check_regular(path: str | os.PathLike) -> None:
+    """Refuse ``path`` when it exists and is not a regular file, its symbolic links followed.
+
+    :raises ValueError: one line, ``"PATH is not a regular file (...)"``.
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:  # missing (created by the write), or an error the write itself reports better
+        return
+    if not stat.S_ISREG(mode):
+        link = f"a link to {os.path.realpath(path)}, " if os.path.islink(path) else ""
+        raise ValueError(f"{os.fspath(path)} is not a regular file ({link}{file_kind(mode)}): it would be replaced by one")
+
+
 def _target(path: str | os.PathLike) -> str:
+    """The file a write of ``path`` replaces, refused unless it is a regular file (or does not exist yet)."""
     path = os.fspath(path)
+    _check_regular(path)
     # as open() does, a symbolic link is written through: its target is replaced, not the link
     return os.path.realpath(path) if os.path.islink(path) else path
 
@@ -58,6 +100,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     renamed onto ``path`` when the block succeeds and removed when it fails (also on Ctrl-C).
 
     :param path: the file to write.
+    :raises ValueError: if ``path`` exists and is not a regular file (before the block runs).
     """
     target = _target(path)
     fd, tmp = _create_temp(target)
@@ -67,6 +110,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         # on disk before the rename makes it the file: a power cut should not leave an empty one
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
+        _check_regular(target)  # again: it may have become one while the data was written
         os.replace(tmp, target)
     finally:
         with contextlib.suppress(OSError):
@@ -79,6 +123,8 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
     which then replaces ``path``; on any error the temporary file is removed and ``path`` is untouched.
 
     The file gets the permissions a plain ``open(path, "wb")`` would give (``0o666`` less the umask).
+
+    :raises ValueError: if ``path`` exists and is not a regular file (``write`` is not called).
     """
     target = _target(path)
     fd, tmp = _create_temp(target)
@@ -87,6 +133,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
             write(f)
             f.flush()
             os.fsync(f.fileno())
+        _check_regular(target)  # again: it may have become one while the data was written
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -99,7 +146,8 @@ def write_json_atomic(path: str | os.PathLike, data: Any, *, indent: int | None 
     """Write ``data`` as JSON to ``path`` (its folder is made if missing) with :func:`atomic_write`.
 
     :param trailing: text after the JSON (e.g. ``"\\n"`` for a JSON-lines file's first line).
-    :raises ValueError: if ``data`` holds ``NaN`` or an infinity (not JSON).
+    :raises ValueError: if ``data`` holds ``NaN`` or an infinity (not JSON), or ``path`` exists and is not a
+        regular file.
     """
     text = json.dumps(data, indent=indent, allow_nan=False) + trailing  # before the file is touched
     folder = os.path.dirname(os.fspath(path))
@@ -109,9 +157,10 @@ def write_json_atomic(path: str | os.PathLike, data: Any, *, indent: int | None 
 
 
 def check_writable(path: str | os.PathLike) -> None:
-    """Check, before any work is done, that :func:`atomic_write` can write ``path``: it is not a folder, and its
-    folder is a folder (made if missing) where the temporary file, and a file of that name, can be created and
-    removed.
+    """Check, before any work is done, that :func:`atomic_write` can write ``path``: it is not a folder, nor
+    anything else that exists and is not a regular file (a device, a FIFO: it would be replaced by a plain file),
+    and its folder is a folder (made if missing) where the temporary file, and a file of that name, can be created
+    and removed.
 
     :raises ValueError: one line saying why not.
     """
@@ -120,6 +169,7 @@ def check_writable(path: str | os.PathLike) -> None:
         raise ValueError("the output path is empty")
     if os.path.isdir(p):
         raise ValueError(f"{p} is a folder, not a file")
+    _check_regular(p)
     folder = os.path.dirname(os.path.abspath(p))
     up = folder
     while not os.path.lexists(up):

@@ -56,11 +56,16 @@ def load_model(model: str | None, dim: int, *, trust_pickle: bool = False):
     Nothing in the file is unpickled (:meth:`R2Zero.load <sb3_r2.r2zero.R2Zero.load>`) unless ``trust_pickle``.
 
     :raises FileNotFoundError: missing file.
-    :raises ValueError: not a saved model, a file that needs unpickling, or a model for another dimension.
+    :raises ValueError: a folder or another file that is not a regular file, not a saved model, a file that needs
+        unpickling, or a model for another dimension.
     """
     path = default_model_path(dim) if model is None else Path(model)
-    if not path.is_file():
+    if path.is_dir():
+        raise ValueError(f"R2Zero model {path} is a folder, not a model file")
+    if not path.exists():
         raise FileNotFoundError(f"R2Zero model {path} not found")
+    if not path.is_file():  # a FIFO would block the read
+        raise ValueError(f"R2Zero model {path} is not a regular file")
     m = _load(str(path.resolve()), path.stat().st_mtime_ns, bool(trust_pickle))
     f = m.observation_space["actions"].shape[1]
     if f != 3 * dim + 4:
