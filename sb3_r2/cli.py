@@ -535,7 +535,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        # the sub-commands' modules load torch and SB3 here (about a second): Ctrl-C then is the same one line
+        parser = build_parser()
+    except KeyboardInterrupt:
+        print("sb3-r2: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -123,3 +123,14 @@ def test_a_signal_lost_in_a_ctypes_callback_still_stops_after_the_instance(tmp_p
     assert err.strip() == f"sb3-r2 solve: interrupted; solved instances are kept in {part}, the same command resumes"
     assert len(calls) == 1 and len(open(part).read().splitlines()) == 2  # the header and one solution
     assert [signal.getsignal(s) for s in cli.STOP_SIGNALS] == handlers and sys.unraisablehook is hook  # restored
+
+
+def test_ctrl_c_while_the_sub_commands_load_is_one_line(monkeypatch, capsys):
+    """Building the parser imports torch and SB3 (about a second after start): Ctrl-C there was a traceback."""
+
+    def loading():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", loading)
+    assert main(["solve", "--help"]) == 130
+    assert capsys.readouterr().err == "sb3-r2: interrupted\n"

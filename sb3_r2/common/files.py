@@ -195,7 +195,7 @@ def check_writable_folder(folder: str | os.PathLike) -> None:
     :raises ValueError: one line naming the folder, when it cannot be made or written.
     """
     folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
+    if os.path.lexists(folder) and not os.path.isdir(folder):  # os.path does not raise on a name too long to stat
         raise ValueError(f"cannot write to {folder}: it is a file, not a folder")
     try:
         folder.mkdir(parents=True, exist_ok=True)

@@ -193,14 +193,6 @@ def _npz_path(path: str) -> Path:
     return p if p.suffix == ".npz" else p.with_name(p.name + ".npz")
 
 
-def _check_folder(folder: str | os.PathLike) -> None:
-    """:func:`check_writable_folder`, whose ``Path.exists`` raises on a name too long to stat: one line too."""
-    try:
-        check_writable_folder(folder)
-    except OSError as e:
-        raise ValueError(f"cannot write to {folder}: {e.strerror or e}") from None
-
-
 def _check_file(path: Path, flag: str, given: str) -> None:
     """``path`` (the file of ``flag given``) is not a folder, its folder can be written, and so can its name
     (one longer than the file system allows is refused here, not after training).
@@ -209,7 +201,7 @@ def _check_file(path: Path, flag: str, given: str) -> None:
     """
     if os.path.isdir(path):  # os.path does not raise, e.g. on a name too long to stat
         raise ValueError(f"{flag} {given} is a folder, not a file")
-    _check_folder(path.parent)
+    check_writable_folder(path.parent)
     check_writable(path)
 
 
@@ -229,9 +221,9 @@ def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
         if os.path.lexists(ckpt_dir) and not os.path.isdir(ckpt_dir):
             raise ValueError(f"the checkpoint folder {ckpt_dir} is a file")
         if os.path.isdir(ckpt_dir):
-            _check_folder(ckpt_dir)
+            check_writable_folder(ckpt_dir)
         else:  # not made before training; its name is tried as a file's (e.g. one too long)
-            _check_folder(ckpt_dir.parent)
+            check_writable_folder(ckpt_dir.parent)
             check_writable(ckpt_dir)
         resuming_it = args.resume is not None and Path(args.resume).resolve() == ckpt_dir.resolve()
         if TrainingCheckpoint(ckpt_dir).exists() and not resuming_it:
@@ -252,7 +244,7 @@ def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
             raise ValueError(f"--load-replay {args.load_replay}: no such file")
     tb = args.tensorboard_log or ("runs" if args.wandb else None)
     if tb:
-        _check_folder(tb)  # SB3 would make it only inside learn, after the env and model are built
+        check_writable_folder(tb)  # SB3 would make it only inside learn, after the env and model are built
     return save, ckpt_dir, replay
 
 
