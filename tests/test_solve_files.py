@@ -22,34 +22,6 @@ from sb3_r2.envs import InstanceFileError, load_instances, load_solutions
 from sb3_r2.envs.instances import PARTIAL_FORMAT, solution_record
 
 
-@pytest.fixture
-def instances_file(tmp_path):
-    path = tmp_path / "inst.json"
-    assert main(["generate", "--dim", "2", "--n-items", "5", "--count", "3", "--seed", "2", "--out", str(path)]) == 0
-    return path
-
-
-@pytest.fixture
-def solve_calls(monkeypatch):
-    """The instances ``solve`` starts solving (a spy on ``cli._solve_one``)."""
-    calls, real = [], cli._solve_one
-
-    def spy(method, dim, opts, iid, items):
-        calls.append(iid)
-        return real(method, dim, opts, iid, items)
-
-    monkeypatch.setattr(cli, "_solve_one", spy)
-    return calls
-
-
-def _one_line_error(capsys, *needles: str) -> str:
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and err.startswith("sb3-r2 ") and ": error: " in err and "Traceback" not in err, err
-    for needle in needles:
-        assert needle in err, err
-    return err
-
-
 def _links(tmp_path, instances_file, kind: str) -> tuple[str, str]:
     """An ``--instances`` and an ``--out`` path naming the same file, or the instances being ``--out``'s partial."""
     if kind == "same":
@@ -71,12 +43,12 @@ def _links(tmp_path, instances_file, kind: str) -> tuple[str, str]:
 
 
 @pytest.mark.parametrize("kind", ["same", "relative", "symlink", "hardlink", "partial", "partial-symlink"])
-def test_the_output_never_overwrites_the_instances(tmp_path, instances_file, kind, capsys, solve_calls):
+def test_the_output_never_overwrites_the_instances(one_line_error, tmp_path, instances_file, kind, capsys, solve_calls):
     (tmp_path / "sub").mkdir()
     inst, out = _links(tmp_path, instances_file, kind)
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
     assert main(["solve", "--method", "lego", "--instances", inst, "--out", out]) == 2
-    _one_line_error(capsys, "--instances", "overwrite")
+    one_line_error("--instances", "overwrite")
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before and solve_calls == []
 
 
@@ -111,14 +83,14 @@ BAD_OUTS = ["folder", "parent-is-a-file", "empty", "long-name", "read-only-folde
 
 
 @pytest.mark.parametrize("kind", BAD_OUTS)
-def test_an_unwritable_out_is_refused_before_solving(tmp_path, instances_file, kind, capsys, monkeypatch, solve_calls):
+def test_an_unwritable_out_is_refused_before_solving(one_line_error, tmp_path, instances_file, kind, monkeypatch, solve_calls):
     inst = tmp_path / "keep" / "inst.json"
     inst.parent.mkdir()
     shutil.move(instances_file, inst)
     out = _bad_out(tmp_path, kind, monkeypatch)
     before = sorted(os.listdir(tmp_path)) + sorted(os.listdir(tmp_path / "keep"))
     assert main(["solve", "--method", "lego", "--instances", str(inst), "--out", out]) == 2
-    _one_line_error(capsys)
+    one_line_error()
     assert solve_calls == []  # refused before the first instance
     assert sorted(os.listdir(tmp_path)) + sorted(os.listdir(tmp_path / "keep")) == before  # no .tmp or .partial.jsonl
     if kind == "read-only-folder":
@@ -126,11 +98,11 @@ def test_an_unwritable_out_is_refused_before_solving(tmp_path, instances_file, k
 
 
 @pytest.mark.parametrize("kind", BAD_OUTS)
-def test_generate_refuses_an_unwritable_out(tmp_path, kind, capsys, monkeypatch):
+def test_generate_refuses_an_unwritable_out(one_line_error, tmp_path, kind, capsys, monkeypatch):
     out = _bad_out(tmp_path, kind, monkeypatch)
     before = sorted(os.listdir(tmp_path))
     assert main(["generate", "--dim", "2", "--n-items", "4", "--count", "2", "--out", out]) == 2
-    _one_line_error(capsys)
+    one_line_error()
     assert sorted(os.listdir(tmp_path)) == before
 
 
@@ -192,7 +164,7 @@ def test_a_header_only_partial_file_does_not_block_the_corrected_rerun(tmp_path,
     assert len(load_solutions(out)[2]) == 3 and not os.path.exists(partial_path(out))
 
 
-def test_a_kept_line_with_nan_is_refused_and_no_file_holds_nan(tmp_path, instances_file, monkeypatch, capsys):
+def test_a_kept_line_with_nan_is_refused_and_no_file_holds_nan(one_line_error, tmp_path, instances_file, monkeypatch, capsys):
     out = tmp_path / "sol.json"
     argv = ["solve", "--method", "lego", "--instances", str(instances_file), "--out", str(out)]
     with monkeypatch.context() as m:
@@ -208,7 +180,7 @@ def test_a_kept_line_with_nan_is_refused_and_no_file_holds_nan(tmp_path, instanc
             f.write("\n".join([lines[0], json.dumps(rec).replace('"@"', bad), lines[2], ""]))
         capsys.readouterr()
         assert main(argv) == 2
-        _one_line_error(capsys, "line 2", "not JSON")
+        one_line_error("line 2", "not JSON")
         assert not out.exists()
     with open(part, "w") as f:
         f.write("\n".join(lines) + "\n")
@@ -224,7 +196,7 @@ def _r2_net_model(tmp_path) -> str:
     return str(path)
 
 
-def test_resume_compares_the_model_content_not_its_path(tmp_path, instances_file, monkeypatch, capsys):
+def test_resume_compares_the_model_content_not_its_path(one_line_error, tmp_path, instances_file, monkeypatch, capsys):
     """A model retrained in place (same path, other bytes) would mix packings of two models: refused."""
     model = _r2_net_model(tmp_path)
     out = tmp_path / "sol.json"
@@ -240,7 +212,7 @@ def test_resume_compares_the_model_content_not_its_path(tmp_path, instances_file
     before = open(partial_path(out)).read()
     capsys.readouterr()
     assert main(argv) == 2
-    _one_line_error(capsys, "another run (model_sha256", sha)
+    one_line_error("another run (model_sha256", sha)
     assert open(partial_path(out)).read() == before
     with open(model, "r+b") as f:  # the same model again: resumed
         f.truncate(os.path.getsize(model) - 1)

@@ -13,7 +13,6 @@ import threading
 
 import pytest
 
-from sb3_r2 import cli
 from sb3_r2.cli import main, partial_path
 from sb3_r2.common.files import atomic_path, atomic_write, check_writable, write_json_atomic
 from sb3_r2.envs import InstanceFileError, load_instances, load_solutions
@@ -48,33 +47,6 @@ def _unchanged(path: str, kind: str) -> None:
     assert stat.S_ISFIFO(mode) if kind == "fifo" else stat.S_ISCHR(mode), f"{path} was replaced"
 
 
-@pytest.fixture
-def instances_file(tmp_path):
-    path = tmp_path / "inst.json"
-    assert main(["generate", "--dim", "2", "--n-items", "5", "--count", "3", "--seed", "2", "--out", str(path)]) == 0
-    return path
-
-
-@pytest.fixture
-def solve_calls(monkeypatch):
-    calls, real = [], cli._solve_one
-
-    def spy(method, dim, opts, iid, items):
-        calls.append(iid)
-        return real(method, dim, opts, iid, items)
-
-    monkeypatch.setattr(cli, "_solve_one", spy)
-    return calls
-
-
-def _one_line_error(capsys, *needles: str) -> str:
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and err.startswith("sb3-r2 ") and ": error: " in err and "Traceback" not in err, err
-    for needle in needles:
-        assert needle in err, err
-    return err
-
-
 @pytest.mark.parametrize("kind", _kinds())
 def test_atomic_writes_refuse_a_target_that_is_not_a_regular_file(tmp_path, kind):
     path = _special(tmp_path, kind)
@@ -101,21 +73,21 @@ def test_atomic_path_refuses_a_target_that_became_special_during_the_block(tmp_p
 
 
 @pytest.mark.parametrize("kind", _kinds())
-def test_solve_and_generate_refuse_a_special_out_before_any_work(tmp_path, instances_file, kind, capsys, solve_calls):
+def test_solve_and_generate_refuse_a_special_out_before_any_work(one_line_error, tmp_path, instances_file, kind, solve_calls):
     out = _special(tmp_path, kind)
     assert main(["solve", "--method", "lego", "--instances", str(instances_file), "--out", out]) == 2
-    _one_line_error(capsys, "is not a regular file")
+    one_line_error("is not a regular file")
     assert solve_calls == [] and not os.path.exists(partial_path(out))
     assert main(["generate", "--dim", "2", "--n-items", "4", "--count", "2", "--out", out]) == 2
-    _one_line_error(capsys, "is not a regular file")
+    one_line_error("is not a regular file")
     _unchanged(out, kind)
 
 
-def test_solve_refuses_a_special_partial_file(tmp_path, instances_file, capsys, solve_calls):
+def test_solve_refuses_a_special_partial_file(one_line_error, tmp_path, instances_file, capsys, solve_calls):
     out = tmp_path / "sol.json"
     os.mkfifo(partial_path(out))  # opened for appending, it would block until someone reads it
     assert main(["solve", "--method", "lego", "--instances", str(instances_file), "--out", str(out)]) == 2
-    _one_line_error(capsys, "partial.jsonl is not a regular file")
+    one_line_error("partial.jsonl is not a regular file")
     assert solve_calls == [] and stat.S_ISFIFO(os.stat(partial_path(out)).st_mode)
 
 
@@ -128,7 +100,7 @@ def _model_copy(tmp_path) -> str:
 
 
 @pytest.mark.parametrize("kind", ["same", "symlink", "hardlink", "partial"])
-def test_solve_never_overwrites_its_model(tmp_path, instances_file, kind, capsys, solve_calls):
+def test_solve_never_overwrites_its_model(one_line_error, tmp_path, instances_file, kind, capsys, solve_calls):
     model = _model_copy(tmp_path)
     out = {"same": model, "symlink": str(tmp_path / "link.zip"), "hardlink": str(tmp_path / "hard.zip")}.get(kind)
     if kind == "symlink":
@@ -142,18 +114,18 @@ def test_solve_never_overwrites_its_model(tmp_path, instances_file, kind, capsys
     for method in ("r2-net", "lego"):  # also a method that does not read it: a model is not a solutions file
         argv = ["solve", "--method", method, "--model", model, "--instances", str(instances_file), "--out", out]
         assert main([*argv, "--simulations", "2"]) == 2
-        _one_line_error(capsys, "--model", "overwrite")
+        one_line_error("--model", "overwrite")
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before and solve_calls == []
 
 
-def test_solve_never_overwrites_the_default_model(tmp_path, instances_file, capsys, monkeypatch, solve_calls):
+def test_solve_never_overwrites_the_default_model(one_line_error, tmp_path, instances_file, capsys, monkeypatch, solve_calls):
     import sb3_r2.r2zero.solve as r2solve
 
     model = _model_copy(tmp_path)  # stands for the shipped model: never risk the real one
     monkeypatch.setattr(r2solve, "default_model_path", lambda dim: model)
     before = open(model, "rb").read()
     assert main(["solve", "--method", "r2-net", "--instances", str(instances_file), "--out", model]) == 2
-    _one_line_error(capsys, "the default model of r2-net", "overwrite")
+    one_line_error("the default model of r2-net", "overwrite")
     assert open(model, "rb").read() == before and solve_calls == []
 
 
@@ -195,7 +167,7 @@ def test_an_input_that_is_not_a_regular_file_is_refused(tmp_path, load, kind):
 
 
 @pytest.mark.parametrize("kind", ["fifo", pytest.param("link-to-device", marks=needs_root)])
-def test_solve_refuses_special_instances_in_one_line(tmp_path, kind, capsys):
+def test_solve_refuses_special_instances_in_one_line(one_line_error, tmp_path, kind, capsys):
     if kind == "fifo":
         inst = str(tmp_path / "fifo")
         os.mkfifo(inst)
@@ -205,7 +177,7 @@ def test_solve_refuses_special_instances_in_one_line(tmp_path, kind, capsys):
     out = str(tmp_path / "o.json")
     code = _load_in_thread(lambda p: main(["solve", "--method", "lego", "--instances", p, "--out", out]), inst)
     assert code == 2
-    _one_line_error(capsys, inst, "not a regular file")
+    one_line_error(inst, "not a regular file")
 
 
 def test_running_out_of_memory_while_parsing_is_an_instance_file_error(tmp_path, instances_file, monkeypatch):
@@ -234,13 +206,13 @@ def test_a_key_twice_in_one_object_is_refused(tmp_path, text, key):
     assert len(load_instances(path)) == 1
 
 
-def test_a_model_folder_is_called_a_folder(tmp_path, instances_file, capsys):
+def test_a_model_folder_is_called_a_folder(one_line_error, tmp_path, instances_file, capsys):
     from sb3_r2.r2zero.solve import load_model
 
     for method in ("r2", "r2-net", "supervised"):
         argv = ["solve", "--method", method, "--model", str(tmp_path), "--instances", str(instances_file)]
         assert main([*argv, "--out", str(tmp_path / "o.json")]) == 2
-        err = _one_line_error(capsys, "is a folder")
+        err = one_line_error("is a folder")
         assert "not found" not in err
     with pytest.raises(ValueError, match="is a folder"):
         load_model(str(tmp_path), 2)
@@ -248,10 +220,10 @@ def test_a_model_folder_is_called_a_folder(tmp_path, instances_file, capsys):
         load_model(str(tmp_path / "missing.zip"), 2)
 
 
-def test_a_run_failing_before_its_first_solution_leaves_no_partial_file(tmp_path, capsys):
+def test_a_run_failing_before_its_first_solution_leaves_no_partial_file(one_line_error, tmp_path, capsys):
     inst = tmp_path / "i3.json"
     assert main(["generate", "--dim", "3", "--n-items", "5", "--count", "2", "--out", str(inst)]) == 0
     out = tmp_path / "o.json"
     assert main(["solve", "--method", "rectpack", "--instances", str(inst), "--out", str(out)]) == 2
-    _one_line_error(capsys, "rectpack", "dim 3")  # no progress bar before it either
+    one_line_error("rectpack", "dim 3")  # no progress bar before it either
     assert sorted(os.listdir(tmp_path)) == ["i3.json"]
