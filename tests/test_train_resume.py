@@ -77,6 +77,18 @@ class _Killed(Exception):
     pass
 
 
+def _crash_in_third_update(monkeypatch) -> None:
+    """Make the third iteration's update raise :class:`_Killed`, as a kill would stop the run there."""
+    train = R2Zero.train
+
+    def crash(self):
+        if self._iteration == 3:
+            raise _Killed
+        train(self)
+
+    monkeypatch.setattr(R2Zero, "train", crash)
+
+
 # ---------------------------------------------------------------------------------------------- atomic writes
 def test_atomic_path_replaces_whole_or_not_at_all(tmp_path):
     target = tmp_path / "m.zip"
@@ -222,14 +234,7 @@ def test_cli_checkpoints_and_resumes_exactly_after_a_crash(tmp_path, monkeypatch
     assert not (tmp_path / "ref.ckpt").exists()  # a finished run removes its checkpoint
     ref = load_with_replay(tmp_path / "ref.zip", tmp_path / "ref.npz")
 
-    train = R2Zero.train
-
-    def crash_in_third_update(self):
-        if self._iteration == 3:
-            raise _Killed
-        train(self)
-
-    monkeypatch.setattr(R2Zero, "train", crash_in_third_update)
+    _crash_in_third_update(monkeypatch)
     with pytest.raises(_Killed):
         main(cli_args(tmp_path, total))
     monkeypatch.undo()
@@ -457,14 +462,7 @@ def test_cli_refuses_an_unwritable_folder_before_training(tmp_path, monkeypatch,
 
 
 def test_cli_resumed_time_budget_counts_the_time_already_spent(tmp_path, monkeypatch):
-    train = R2Zero.train
-
-    def crash_in_third_update(self):
-        if self._iteration == 3:
-            raise _Killed
-        train(self)
-
-    monkeypatch.setattr(R2Zero, "train", crash_in_third_update)
+    _crash_in_third_update(monkeypatch)
     with pytest.raises(_Killed):
         main(cli_args(tmp_path, 10**6))
     monkeypatch.undo()
