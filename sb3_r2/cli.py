@@ -24,6 +24,7 @@ import numpy as np
 from sb3_r2.baselines import METHODS, MissingDependencyError, SolveOptions, get_method, score
 from sb3_r2.common.argtypes import finite_non_negative_float, positive_int
 from sb3_r2.common.files import check_writable
+from sb3_r2.common.interrupts import STOP_SIGNALS, mark_command_process, restore_handlers
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import check_packing, packing_reward
 from sb3_r2.envs.instances import (
@@ -38,7 +39,16 @@ from sb3_r2.envs.instances import (
     save_solutions,
 )
 
-__all__ = ["MODEL_METHODS", "main", "model_path", "model_sha256", "partial_path", "solve_instances", "solve_to_file"]
+__all__ = [
+    "MODEL_METHODS",
+    "console_main",
+    "main",
+    "model_path",
+    "model_sha256",
+    "partial_path",
+    "solve_instances",
+    "solve_to_file",
+]
 
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("sb3_r2.r2zero.cli", "train an R2Zero model (Algorithm 1)"),
@@ -79,7 +89,6 @@ def _is_interrupt(e: BaseException) -> bool:
 
 
 #: the signals ``solve`` stops on, keeping what it has solved: Ctrl-C, and ``kill``'s default (a batch system's)
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 #: the signals received in the innermost :func:`_recording_interrupts` block (``None`` outside one)
@@ -120,8 +129,7 @@ def _recording_interrupts() -> Iterator[list[int]]:
     try:
         yield got
     finally:
-        for sig, h in before.items():
-            signal.signal(sig, h)
+        restore_handlers(before, stopped=bool(got))
         _received, sys.unraisablehook = outer, previous_hook
 
 
@@ -554,6 +562,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def console_main() -> int:
+    """The ``sb3-r2`` command (and ``python -m sb3_r2``): :func:`main` in a process that exits when it returns."""
+    mark_command_process()
+    return main()
+
+
 if __name__ == "__main__":  # pragma: no cover
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
-    raise SystemExit(main())
+    raise SystemExit(console_main())

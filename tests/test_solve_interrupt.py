@@ -134,3 +134,51 @@ def test_ctrl_c_while_the_sub_commands_load_is_one_line(monkeypatch, capsys):
     monkeypatch.setattr(cli, "build_parser", loading)
     assert main(["solve", "--help"]) == 130
     assert capsys.readouterr().err == "sb3-r2: interrupted\n"
+
+
+def test_a_second_ctrl_c_after_the_message_keeps_status_130(tmp_path, instances_3d):
+    """Once ``solve`` printed its line, the process only has to exit; a second Ctrl-C there (the interpreter's
+    shutdown takes a moment) must not kill it with a traceback and status -2."""
+    argv = ["solve", "--method", "ep", "--starts", "16", "--beam", "16", "--instances", str(instances_3d)]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    for k in range(3):
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "sb3_r2", *argv, "--out", str(tmp_path / f"o{k}.json")],
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+            start_new_session=True,
+        )
+        try:
+            seen = ""
+            while "inst/s" not in seen and (c := proc.stderr.read(1)):
+                seen += c
+            os.killpg(proc.pid, signal.SIGINT)
+            while "interrupted;" not in seen and (c := proc.stderr.read(1)):
+                seen += c
+            os.killpg(proc.pid, signal.SIGINT)
+            err = seen + proc.communicate(timeout=60)[1]
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        assert proc.returncode == 130 and "Traceback" not in err, err[-2000:]
+
+
+@pytest.mark.parametrize("command_process", [False, True])
+def test_handlers_after_a_stop_are_restored_in_process_and_ignored_in_the_command(command_process, monkeypatch):
+    from sb3_r2.common import interrupts
+
+    monkeypatch.setattr(interrupts, "_command_process", command_process)
+    before = {s: signal.getsignal(s) for s in interrupts.STOP_SIGNALS}
+    try:
+        previous = {s: signal.signal(s, lambda *a: None) for s in interrupts.STOP_SIGNALS}
+        interrupts.restore_handlers(previous, stopped=False)
+        assert {s: signal.getsignal(s) for s in interrupts.STOP_SIGNALS} == before
+        previous = {s: signal.signal(s, lambda *a: None) for s in interrupts.STOP_SIGNALS}
+        interrupts.restore_handlers(previous, stopped=True)
+        after = {s: signal.getsignal(s) for s in interrupts.STOP_SIGNALS}
+        assert after == ({s: signal.SIG_IGN for s in before} if command_process else before)
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)

@@ -17,8 +17,6 @@ checkpoint. Every output path (``--tensorboard-log`` too) is checked before trai
 from __future__ import annotations
 
 import argparse
-import atexit
-import contextlib
 import functools
 import os
 import signal
@@ -30,6 +28,7 @@ from typing import Any
 from sb3_r2.common.argtypes import non_negative_float, non_negative_int, optional_float, percentile_or_none, positive_int
 from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
 from sb3_r2.common.files import atomic_path, check_writable, check_writable_folder
+from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
 
 __all__ = ["add_arguments", "run"]
 
@@ -112,10 +111,11 @@ class _StopOnSignal:
 
     Stopping at a move rather than raising from the handler keeps the exception out of numba kernels (a
     ``KeyboardInterrupt`` raised inside one surfaces as a ``SystemError``) and lets the model be saved whole.
-    Once a signal stopped the run, the process ignores both signals when it exits (see :func:`_ignore_at_exit`).
+    Once a signal stopped the run, the ``sb3-r2`` process ignores both signals until it exits
+    (:func:`~sb3_r2.common.interrupts.restore_handlers`).
     """
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    SIGNALS = STOP_SIGNALS
 
     def __init__(self) -> None:
         self.received: int | None = None
@@ -126,7 +126,6 @@ class _StopOnSignal:
     def _handle(self, signum: int, frame: Any) -> None:
         if self.received is None:
             self.received = signum
-            _ignore_at_exit()
         elif self.saving and not self._deferred:
             self._deferred = True
         else:
@@ -139,36 +138,14 @@ class _StopOnSignal:
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
+        # straight from this handler to the next one: no moment with Python's default handler in between
+        restore_handlers(self._previous, stopped=self.received is not None)
         self._previous.clear()
 
     @property
     def exit_status(self) -> int:
         """``128 + signal number``, as a shell reports a process killed by it: 130 (SIGINT), 143 (SIGTERM)."""
         return 128 + int(self.received or signal.SIGINT)
-
-
-@functools.cache
-def _ignore_at_exit() -> None:
-    """Ignore SIGINT and SIGTERM once the interpreter exits (registered once, by the first signal of a run).
-
-    After the one-line message the process still takes a moment to shut down (torch, numba), and Python
-    resets its handlers to the default there: a second Ctrl-C would then kill it by the signal (status -2)
-    instead of the 130/143 the interrupted run returns.
-    """
-
-    def ignore() -> None:
-        with contextlib.suppress(ValueError, OSError):  # not the main thread: nothing to do
-            for sig in _StopOnSignal.SIGNALS:
-                signal.signal(sig, signal.SIG_IGN)
-
-    # threading's exit hooks run first, before the threads of thread pools are joined (which can take a while)
-    register = getattr(threading, "_register_atexit", atexit.register)
-    try:
-        register(ignore)
-    except RuntimeError:  # threading is shutting down already
-        ignore()
 
 
 def _stop_callback(stop: _StopOnSignal) -> Any:
