@@ -23,7 +23,7 @@ import numpy as np
 
 from sb3_r2.baselines import METHODS, MissingDependencyError, SolveOptions, get_method, score
 from sb3_r2.common.argtypes import finite_non_negative_float, positive_int
-from sb3_r2.common.files import check_writable
+from sb3_r2.common.files import check_input_file, check_writable
 from sb3_r2.common.interrupts import STOP_SIGNALS, mark_command_process, restore_handlers
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import check_packing, packing_reward
@@ -334,12 +334,7 @@ def model_sha256(method: str, dim: int, opts: SolveOptions) -> str | None:
     path = model_path(method, dim, opts)
     if path is None:
         return None
-    if os.path.isdir(path):
-        raise ValueError(f"model {path} is a folder, not a model file")
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"model file {path} not found")
-    if not os.path.isfile(path):
-        raise ValueError(f"model {path} is not a regular file")
+    check_input_file(path, "model")
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):

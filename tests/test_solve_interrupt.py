@@ -28,21 +28,27 @@ def instances_3d(tmp_path_factory):
     return path
 
 
-def _interrupted_solve(
-    instances: Path, out: Path, delay: float, jobs: int, sig: int = signal.SIGINT, group: bool = True
-) -> tuple[int, str]:
-    """Run ``solve`` in a fresh process and send ``sig`` ``delay`` seconds after its progress bar appears (the
-    solving has begun), to its whole process group as a terminal's Ctrl-C does (or to it alone, as ``kill`` does)."""
+def _spawn_solve(instances: Path, out: Path, *extra: str) -> subprocess.Popen:
+    """``sb3-r2 solve`` with ``ep --starts 16 --beam 16`` in a fresh process of its own session (so a signal can go to
+    its whole group, as a terminal's Ctrl-C does), its stdout and stderr piped as text."""
     argv = ["solve", "--method", "ep", "--starts", "16", "--beam", "16", "--instances", str(instances), "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sb3_r2", *argv, "--jobs", str(jobs)],
+    return subprocess.Popen(
+        [sys.executable, "-m", "sb3_r2", *argv, *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env=env,
         start_new_session=True,
     )
+
+
+def _interrupted_solve(
+    instances: Path, out: Path, delay: float, jobs: int, sig: int = signal.SIGINT, group: bool = True
+) -> tuple[int, str]:
+    """Run ``solve`` in a fresh process and send ``sig`` ``delay`` seconds after its progress bar appears (the
+    solving has begun), to its whole process group as a terminal's Ctrl-C does (or to it alone, as ``kill`` does)."""
+    proc = _spawn_solve(instances, out, "--jobs", str(jobs))
     try:
         seen = ""
         while "inst/s" not in seen:
@@ -139,16 +145,8 @@ def test_ctrl_c_while_the_sub_commands_load_is_one_line(monkeypatch, capsys):
 def test_a_second_ctrl_c_after_the_message_keeps_status_130(tmp_path, instances_3d):
     """Once ``solve`` printed its line, the process only has to exit; a second Ctrl-C there (the interpreter's
     shutdown takes a moment) must not kill it with a traceback and status -2."""
-    argv = ["solve", "--method", "ep", "--starts", "16", "--beam", "16", "--instances", str(instances_3d)]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     for k in range(3):
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "sb3_r2", *argv, "--out", str(tmp_path / f"o{k}.json")],
-            stderr=subprocess.PIPE,
-            text=True,
-            env=env,
-            start_new_session=True,
-        )
+        proc = _spawn_solve(instances_3d, tmp_path / f"o{k}.json")
         try:
             seen = ""
             while "inst/s" not in seen and (c := proc.stderr.read(1)):

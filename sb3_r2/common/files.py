@@ -24,6 +24,7 @@ __all__ = [
     "TEMP_NAME",
     "atomic_path",
     "atomic_write",
+    "check_input_file",
     "check_writable",
     "check_writable_folder",
     "file_kind",
@@ -70,6 +71,24 @@ def file_kind(mode: int) -> str:
         if test(mode):
             return name
     return "a special file"
+
+
+def check_input_file(path: str | os.PathLike, what: str) -> None:
+    """Refuse to read ``path`` unless it is a regular file (symbolic links followed): a FIFO would block the read
+    and a device might never end it.
+
+    :param what: what the file should be, for the messages (``"model"``).
+    :raises FileNotFoundError: ``"WHAT file PATH not found"``.
+    :raises ValueError: one line, when it is a folder or not a regular file.
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{what} file {os.fspath(path)} not found") from None
+    if stat.S_ISDIR(mode):
+        raise ValueError(f"{what} {os.fspath(path)} is a folder, not a {what} file")
+    if not stat.S_ISREG(mode):
+        raise ValueError(f"{what} {os.fspath(path)} is not a regular file ({file_kind(mode)})")
 
 
 def _check_regular(path: str | os.PathLike) -> None:

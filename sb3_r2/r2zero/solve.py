@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions, SolveResult
+from sb3_r2.common.files import check_input_file
 from sb3_r2.common.mcts import BatchedMCTS, random_rollout_evaluator
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.envs.binpack import BinPackEnv
@@ -60,12 +61,7 @@ def load_model(model: str | None, dim: int, *, trust_pickle: bool = False):
         unpickling, or a model for another dimension.
     """
     path = default_model_path(dim) if model is None else Path(model)
-    if path.is_dir():
-        raise ValueError(f"R2Zero model {path} is a folder, not a model file")
-    if not path.exists():
-        raise FileNotFoundError(f"R2Zero model {path} not found")
-    if not path.is_file():  # a FIFO would block the read
-        raise ValueError(f"R2Zero model {path} is not a regular file")
+    check_input_file(path, "model")
     m = _load(str(path.resolve()), path.stat().st_mtime_ns, bool(trust_pickle))
     f = m.observation_space["actions"].shape[1]
     if f != 3 * dim + 4:
