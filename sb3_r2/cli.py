@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_r2.baselines import METHODS, MissingDependencyError, SolveOptions, get_method, score
+from sb3_r2.baselines import GUMBEL_DEFAULT_SIMULATIONS, METHODS, MissingDependencyError, SolveOptions, get_method, score
 from sb3_r2.common.argtypes import finite_non_negative_float, positive_int
 from sb3_r2.common.files import check_input_file, check_writable
 from sb3_r2.common.interrupts import STOP_SIGNALS, mark_command_process, restore_handlers
@@ -146,8 +146,23 @@ def add_solve_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--workers", type=positive_int, default=None, help="CPU workers for CP-SAT (default: all cores)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    p.add_argument("--simulations", type=positive_int, default=300, help="MCTS simulations per move (default: 300)")
+    p.add_argument(
+        "--simulations",
+        type=positive_int,
+        default=300,
+        help=f"MCTS simulations per move (default: 300; solve --search gumbel: {GUMBEL_DEFAULT_SIMULATIONS})",
+    )
     p.add_argument("--model", default=None, help="R2Zero model file (default: the shipped model for the env)")
+    p.add_argument(
+        "--search", choices=("puct", "gumbel"), default=None, help="tree search of --method r2 (default: the model's)"
+    )
+    p.add_argument(
+        "--max-considered-actions",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="root actions Gumbel considers (--method r2 --search gumbel; default: the model's, 16)",
+    )
     p.add_argument("--starts", type=positive_int, default=1, help="starts of multi-start heuristics (default: 1)")
     p.add_argument("--beam", type=positive_int, default=1, help="beam width of the ep heuristic (default: 1)")
     p.add_argument("--no-support", dest="support", action="store_false", help="drop the centre-of-gravity constraint")
@@ -166,17 +181,32 @@ def add_solve_options(p: argparse.ArgumentParser) -> None:
 
 
 def options_from_args(args: argparse.Namespace) -> SolveOptions:
+    simulations = args.simulations
+    if simulations is None:  # solve's --simulations not given: the default of the search
+        simulations = GUMBEL_DEFAULT_SIMULATIONS if args.search == "gumbel" else 300
     return SolveOptions(
         time_limit=args.time_limit,
         workers=args.workers,
         seed=args.seed,
-        simulations=args.simulations,
+        simulations=simulations,
         model=args.model,
         starts=args.starts,
         beam=args.beam,
         support=args.support,
         trust_pickle=args.trust_pickle,
+        search=args.search,
+        max_considered_actions=args.max_considered_actions,
     )
+
+
+def _check_search_flags(args: argparse.Namespace) -> None:
+    """Refuse ``--search``/``--max-considered-actions`` where they would be ignored (one line, exit 2)."""
+    flags = (("--search", args.search), ("--max-considered-actions", args.max_considered_actions))
+    given = [flag for flag, value in flags if value is not None]
+    if given and args.method != "r2":
+        raise CliError(f"{given[0]} applies to --method r2 only (the search guided by a network), not {args.method}")
+    if args.max_considered_actions is not None and args.search == "puct":
+        raise CliError("--max-considered-actions applies to --search gumbel, not puct")
 
 
 def _solve_one(method: str, dim: int, opts: SolveOptions, iid: str, items: np.ndarray) -> Solution:
@@ -375,6 +405,9 @@ def solve_to_file(
     check_writable(part)
     # trust_pickle only lets a file load: like jobs, it does not change the packings
     options = {k: v for k, v in asdict(opts).items() if k != "trust_pickle"}
+    for k in ("search", "max_considered_actions"):  # unset: the header of a run from before they existed
+        if options[k] is None:
+            del options[k]
     run: dict = {"method": method, "dim": instances.dim, "options": options}
     sha = model_sha256(method, instances.dim, opts)
     if sha is not None:
@@ -459,6 +492,7 @@ def _refuse_overwriting(inputs: list[tuple[str, str | os.PathLike]], out: str) -
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
+    _check_search_flags(args)
     part = partial_path(args.out)
     # any --model, even one the method does not read: a path given as a model is not a solutions file
     _refuse_overwriting([("--instances", args.instances)] + ([("--model", args.model)] if args.model else []), args.out)
@@ -522,7 +556,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="solutions file to write")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     add_solve_options(s)
-    s.set_defaults(func=_cmd_solve)
+    # None: the search's default (options_from_args), 300 for PUCT
+    s.set_defaults(func=_cmd_solve, simulations=None)
 
     for name, (module, help_text) in SUBCOMMANDS.items():
         try:

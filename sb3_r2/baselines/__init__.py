@@ -14,7 +14,20 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["METHODS", "MissingDependencyError", "SolveOptions", "SolveResult", "get_method", "play", "score"]
+__all__ = [
+    "GUMBEL_DEFAULT_SIMULATIONS",
+    "METHODS",
+    "MissingDependencyError",
+    "SolveOptions",
+    "SolveResult",
+    "get_method",
+    "play",
+    "score",
+]
+
+# TODO(issue 13): the measurement of Gumbel against PUCT on the shipped models (benchmarks/search_*.py) picks this
+#: simulations per move of ``sb3-r2 solve --search gumbel`` when ``--simulations`` is not given (PUCT's stay 300)
+GUMBEL_DEFAULT_SIMULATIONS = 32
 
 
 @dataclass
@@ -30,6 +43,8 @@ class SolveOptions:
     :param beam: beam width (``ep``).
     :param support: enforce centre-of-gravity support.
     :param trust_pickle: let a ``model`` file that needs unpickling load (unpickling can run code).
+    :param search: the tree search of ``r2``, ``"puct"`` or ``"gumbel"``; ``None`` for the model's own.
+    :param max_considered_actions: Gumbel's root actions ``m`` (``r2``); ``None`` for the model's setting.
     :param extra: method-specific options.
     """
 
@@ -42,6 +57,8 @@ class SolveOptions:
     beam: int = 1
     support: bool = True
     trust_pickle: bool = False
+    search: str | None = None
+    max_considered_actions: int | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 import copy
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
@@ -39,8 +39,10 @@ __all__ = [
     "BatchedMCTS",
     "DeepCopySimulator",
     "LeafEvaluator",
+    "SearchOutput",
     "TerminalValue",
     "as_simulator",
+    "make_search",
     "random_rollout_evaluator",
     "ranked_values",
     "stepped_playout",
@@ -51,6 +53,54 @@ __all__ = [
 LeafEvaluator = Callable[[list[Any], list[Any], np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 #: ``returns (...,) -> values (...,)``: the value of terminal states with these MDP returns.
 TerminalValue = Callable[[np.ndarray], np.ndarray]
+
+
+# TEMPORARY SHIM (driver branch): the search/driver contract of round 7, so that the game driver is written against it.
+# The search helper's mcts.py replaces everything from here to "END SHIM", and the return of BatchedMCTS.search().
+class SearchOutput(NamedTuple):
+    """What :meth:`BatchedMCTS.search` returns, one row per tree searched (``K`` = ``n_actions``)."""
+
+    visit_counts: np.ndarray  # (n, K) int64
+    q_values: np.ndarray  # (n, K) float64, -inf where unvisited (the shim does not complete them)
+    policy_target: np.ndarray  # (n, K) float64, rows sum to 1
+    root_value: np.ndarray  # (n,) float64
+    selected_action: np.ndarray  # (n,) int64
+
+
+def make_search(
+    simulator: Any,
+    evaluate: LeafEvaluator,
+    terminal_value: TerminalValue,
+    *,
+    kind: str = "puct",
+    n_trees: int,
+    n_actions: int,
+    c_puct: float = 1.25,
+    dirichlet_alpha: float = 0.3,
+    dirichlet_fraction: float = 0.25,
+    max_considered_actions: int = 16,
+    gumbel_scale: float = 1.0,
+    rng: np.random.Generator | None = None,
+) -> BatchedMCTS:
+    """The search of ``kind`` (shim: only ``"puct"``)."""
+    if kind == "gumbel":
+        raise NotImplementedError("Gumbel search is not in this branch yet")
+    if kind != "puct":
+        raise ValueError(f"unknown search kind {kind!r}")
+    return BatchedMCTS(
+        simulator,
+        evaluate,
+        terminal_value,
+        n_trees=n_trees,
+        n_actions=n_actions,
+        c_puct=c_puct,
+        dirichlet_alpha=dirichlet_alpha,
+        dirichlet_fraction=dirichlet_fraction,
+        rng=rng,
+    )
+
+
+# END SHIM
 
 
 def ranked_values(returns: np.ndarray, *, threshold: float, max_reward: float | None = None, tie: float = 0.0) -> np.ndarray:
@@ -345,13 +395,13 @@ class BatchedMCTS:
         return self.states[tree][0]
 
     # ------------------------------------------------------------------ search
-    def search(self, trees: Sequence[int], n_simulations: int, *, add_noise: bool = False) -> np.ndarray:
+    def search(self, trees: Sequence[int], n_simulations: int, *, add_noise: bool = False) -> SearchOutput:
         """Run ``n_simulations`` simulation waves on ``trees`` (each must have a root).
 
         :param trees: tree indices, shape ``(n,)``.
         :param n_simulations: simulations per tree (added to what a reused tree already holds).
         :param add_noise: mix Dirichlet noise into the root priors (self-play exploration).
-        :return: root visit counts ``N(root, a)``, shape ``(n, K)`` int64.
+        :return: the roots' :class:`SearchOutput`.
         """
         trees = np.asarray(trees, dtype=np.int64)
         if np.any(self.n_nodes[trees] == 0):
@@ -374,7 +424,12 @@ class BatchedMCTS:
             for _ in range(int(n_simulations)):
                 self._wave(trees)
         self.stats["search_s"] += time.perf_counter() - t0
-        return self.root_counts(trees)
+        counts = self.root_counts(trees)  # SHIM from here to the return
+        ch = self.children[trees, 0]
+        cv = np.where(ch >= 0, self.visits[trees[:, None], np.maximum(ch, 0)], 0)
+        cs = np.where(ch >= 0, self.value_sum[trees[:, None], np.maximum(ch, 0)], 0.0)
+        q = np.where(cv > 0, cs / np.maximum(cv, 1), -np.inf)
+        return SearchOutput(counts, q, visit_policy(counts), self.root_values(trees), counts.argmax(axis=1))
 
     def root_counts(self, trees: Sequence[int]) -> np.ndarray:
         """Visit counts of the root's children, shape ``(n, K)``."""

@@ -57,6 +57,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     a.add_argument("--dirichlet-fraction", type=float, default=0.25, help="root noise weight, 0 = off (default: 0.25)")
     a.add_argument("--temperature", type=float, default=1.0, help="move sampling temperature, 0 = greedy (default: 1)")
     a.add_argument("--n-parallel-games", type=positive_int, default=50, help="games searched in lockstep (default: 50)")
+    a.add_argument(
+        "--search", choices=("puct", "gumbel"), default="puct", help="tree search: puct, or gumbel (Gumbel AlphaZero)"
+    )
+    a.add_argument(
+        "--max-considered-actions",
+        type=positive_int,
+        default=16,
+        metavar="N",
+        help="root actions Gumbel samples and halves (default: 16)",
+    )
+    a.add_argument(
+        "--gumbel-scale", type=non_negative_float, default=1.0, help="scale of Gumbel's self-play draws, 0 = none (default: 1)"
+    )
     a.add_argument("--value-loss-coef", type=float, default=1.0, help="weight of the value loss (default: 1)")
     a.add_argument("--embed-dim", type=positive_int, default=128, help="candidate embedding width (default: 128)")
     a.add_argument("--n-layers", type=positive_int, default=2, help="layers of the candidate MLP (default: 2)")
@@ -298,6 +311,9 @@ def run(args: argparse.Namespace) -> int:
             dirichlet_fraction=args.dirichlet_fraction,
             temperature=args.temperature,
             n_parallel_games=args.n_parallel_games,
+            search=args.search,
+            max_considered_actions=args.max_considered_actions,
+            gumbel_scale=args.gumbel_scale,
             value_loss_coef=args.value_loss_coef,
             n_threads=args.threads,
             policy_kwargs={"embed_dim": args.embed_dim, "n_layers": args.n_layers, "head_dim": args.head_dim},

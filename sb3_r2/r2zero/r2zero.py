@@ -41,7 +41,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from torch.nn import functional as F
 
 from sb3_r2.common.files import atomic_write
-from sb3_r2.common.mcts import BatchedMCTS, as_simulator, ranked_values, visit_policy
+from sb3_r2.common.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
+from sb3_r2.common.mcts import BatchedMCTS, as_simulator, make_search, ranked_values
 from sb3_r2.common.random_state import generator_from_state, torch_threads
 from sb3_r2.common.ranked_reward import RankedRewardBuffer
 from sb3_r2.common.serialization import (
@@ -60,23 +61,8 @@ __all__ = ["GameReplay", "R2Zero"]
 
 SelfR2Zero = TypeVar("SelfR2Zero", bound="R2Zero")
 
-
-def _trim(mask: np.ndarray) -> int:
-    """Number of slots up to the last valid one (at least 1)."""
-    idx = np.flatnonzero(mask)
-    return int(idx[-1]) + 1 if len(idx) else 1
-
-
-class _Slot:
-    """One game being played: its state, return, move count and recorded ``(s, pi)``."""
-
-    __slots__ = ("state", "obs", "ret", "t", "actions", "masks", "pis")
-
-    def __init__(self, state: Any, obs: Any) -> None:
-        self.state, self.obs, self.ret, self.t = state, obs, 0.0, 0
-        self.actions: list[np.ndarray] = []
-        self.masks: list[np.ndarray] = []
-        self.pis: list[np.ndarray] = []
+#: the tree searches R2Zero plays with (:func:`sb3_r2.common.mcts.make_search`)
+SEARCHES = ("puct", "gumbel")
 
 
 def _unsafe_tensors_message(src: str) -> str:
@@ -113,6 +99,16 @@ class R2Zero(BaseAlgorithm):
     :param temperature: moves are sampled from ``pi ∝ N^(1/temperature)`` (Algorithm 1: "sample
         ``a_t ~ pi``", i.e. 1); a float or a function of the move index ``t``; ``0`` plays the most visited.
     :param n_parallel_games: games searched in lockstep (their leaves share one network call).
+    :param search: the tree search, in self-play and in :meth:`solve`: ``"puct"`` (AlphaZero's PUCT, as the paper),
+        or ``"gumbel"``, Gumbel AlphaZero (Danihelka et al., "Policy improvement by planning with Gumbel", ICLR
+        2022): Gumbel-top-k sampling of ``max_considered_actions`` root actions, sequential halving over them, and
+        the policy target ``softmax(logits + sigma(completed q))``, which improves the policy even with few
+        simulations. Gumbel self-play plays the search's choice (the Gumbel draw is its exploration; ``temperature``,
+        ``dirichlet_alpha`` and ``dirichlet_fraction`` are not used).
+    :param max_considered_actions: Gumbel's ``m``, the root actions sampled without replacement (the paper and
+        mctx: 16); unused with PUCT.
+    :param gumbel_scale: scale of the Gumbel(0, 1) draws in self-play (mctx's ``gumbel_scale``, 1); ``0`` gives a
+        deterministic self-play. Inference never draws them. Unused with PUCT.
     :param value_loss_coef: weight of the value loss.
     :param n_threads: torch CPU threads while :meth:`learn` and :meth:`solve` run (set for the call, the
         previous count restored after). The default 1 makes the network's floating-point sums, and so the
@@ -150,6 +146,9 @@ class R2Zero(BaseAlgorithm):
         dirichlet_fraction: float = 0.25,
         temperature: float | Callable[[int], float] = 1.0,
         n_parallel_games: int = 50,
+        search: str = "puct",
+        max_considered_actions: int = 16,
+        gumbel_scale: float = 1.0,
         value_loss_coef: float = 1.0,
         n_threads: int | None = 1,
         stats_window_size: int = 100,
@@ -193,6 +192,11 @@ class R2Zero(BaseAlgorithm):
             raise ValueError(f"temperature must be >= 0 or a function of the move index, got {temperature!r}")
         self.temperature = temperature
         self.n_parallel_games = _int_at_least(n_parallel_games, 1, "n_parallel_games")
+        self.search = _search_kind(search)
+        self.max_considered_actions = _int_at_least(max_considered_actions, 1, "max_considered_actions")
+        if isinstance(gumbel_scale, bool) or not isinstance(gumbel_scale, (int, float)) or not 0 <= gumbel_scale < np.inf:
+            raise ValueError(f"gumbel_scale must be a finite number >= 0, got {gumbel_scale!r}")
+        self.gumbel_scale = float(gumbel_scale)
         self.value_loss_coef = float(value_loss_coef)
         self.n_threads = None if n_threads is None else _int_at_least(n_threads, 1, "n_threads")
         self._reward_buffer_state: dict[str, Any] | None = None
@@ -514,17 +518,29 @@ class R2Zero(BaseAlgorithm):
 
         return evaluate
 
-    def _make_search(self, simulator: Any, n_trees: int, *, c_puct: float | None = None) -> BatchedMCTS:
-        return BatchedMCTS(
+    def _make_search(
+        self,
+        simulator: Any,
+        n_trees: int,
+        *,
+        c_puct: float | None = None,
+        search: str | None = None,
+        max_considered_actions: int | None = None,
+    ) -> BatchedMCTS:
+        """The model's search over ``n_trees`` trees; ``None`` arguments take the model's settings."""
+        return make_search(
             simulator,
             self._network_evaluator(),
             self._terminal_value,
+            kind=self.search if search is None else search,
             n_trees=n_trees,
             # the simulator's K, which may exceed the model's: the set network scores any number of candidates
             n_actions=int(getattr(getattr(simulator, "action_space", None), "n", self.action_space.n)),
             c_puct=self.c_puct if c_puct is None else c_puct,
             dirichlet_alpha=self.dirichlet_alpha,
             dirichlet_fraction=self.dirichlet_fraction,
+            max_considered_actions=self.max_considered_actions if max_considered_actions is None else max_considered_actions,
+            gumbel_scale=self.gumbel_scale,
             rng=self._rng,
         )
 
@@ -536,9 +552,6 @@ class R2Zero(BaseAlgorithm):
         if self._sim is None:
             self._sim = as_simulator(self.env.envs[0])
         return self._sim
-
-    def _temperature(self, t: int) -> float:
-        return float(self.temperature(t)) if callable(self.temperature) else float(self.temperature)
 
     # ------------------------------------------------------------------ learning
     def learn(
@@ -640,76 +653,62 @@ class R2Zero(BaseAlgorithm):
         if self._search is None or self._search.n_trees != b:
             self._search = self._make_search(sim, b)
         search = self._search
-        slots: list[_Slot | None] = [None] * b
-        started, wins, finished = 0, 0, 0
+        wins, finished = 0, 0
         thresholds: list[float] = []
-        t_start = time.perf_counter()
         sims_before, search_before = search.stats["simulations"], search.stats["search_s"]
 
-        def start(i: int) -> None:
-            nonlocal started
-            obs, _ = sim.reset()
-            slots[i] = _Slot(sim.get_state(), obs)
-            started += 1
+        def start() -> Any:
+            sim.reset()
+            return sim.get_state()
 
-        for i in range(b):
-            start(i)
-        search.set_roots(list(range(b)), [s.state for s in slots], None)
-        while any(s is not None for s in slots):
-            trees = [i for i, s in enumerate(slots) if s is not None]
-            counts = search.search(trees, self.n_simulations, add_noise=True)
-            fresh: list[int] = []
-            for row, i in enumerate(trees):
-                slot = slots[i]
-                pi = visit_policy(counts[row : row + 1])[0]
-                mask = np.asarray(slot.obs["action_mask"], dtype=bool)
-                m = _trim(mask)
-                slot.actions.append(np.array(slot.obs["actions"][:m], dtype=np.float32))  # a copy: frees the padded obs
-                slot.masks.append(mask[:m].copy())
-                slot.pis.append(pi[:m].astype(np.float32))
-                tau = self._temperature(slot.t)
-                play = visit_policy(counts[row : row + 1], tau)[0]
-                action = int(self._rng.choice(len(play), p=play)) if tau > 0 else int(play.argmax())
-                sim.set_state(slot.state)
-                obs, reward, terminated, truncated, info = sim.step(action)
-                slot.ret += float(reward)
-                slot.t += 1
-                slot.obs, slot.state = obs, sim.get_state()
-                self.num_timesteps += 1
-                done = bool(terminated or truncated)
-                info = dict(info)
-                if done:
-                    z, thr = self.reward_buffer.add_and_rank(slot.ret)
-                    self.replay_buffer.add_game(slot.actions, slot.masks, slot.pis, z)
-                    wins += z > 0
-                    finished += 1
-                    thresholds.append(thr)
-                    info["episode"] = {"r": slot.ret, "l": slot.t, "t": round(time.time() - self.start_time / 1e9, 6)}
-                    info["ranked_reward"], info["rank_threshold"] = z, thr
-                    self.ep_info_buffer.append(info["episode"])
-                    if "is_success" in info:
-                        self.ep_success_buffer.append(bool(info["is_success"]))
-                    self._episode_num += 1
-                dones, infos, rewards, actions = np.array([done]), [info], np.array([reward], np.float32), np.array([action])
-                callback.update_locals({"self": self, "dones": dones, "infos": infos, "rewards": rewards, "actions": actions})
-                if not callback.on_step():
-                    return False
-                if done:
-                    slots[i] = None
-                    search.clear(i)
-                    if started < n_games:
-                        start(i)
-                        fresh.append(i)
-                elif not search.reroot(i, action):
-                    fresh.append(i)
-            if fresh:
-                search.set_roots(fresh, [slots[i].state for i in fresh], [slots[i].ret for i in fresh])
-        elapsed = time.perf_counter() - t_start
+        def on_game(game: GameRecord) -> None:
+            # ranked now, not after the iteration: the threshold it moves is the one the games in flight are searched
+            # against (their terminal values), as in the paper's sequential self-play
+            nonlocal wins, finished
+            z, thr = self.reward_buffer.add_and_rank(game.episode_return)
+            self.replay_buffer.add_game(game.observations, game.masks, game.policy_targets, z)
+            wins += z > 0
+            finished += 1
+            thresholds.append(thr)
+            info = game.info
+            info["episode"] = {
+                "r": game.episode_return,
+                "l": game.length,
+                "t": round(time.time() - self.start_time / 1e9, 6),
+            }
+            info["ranked_reward"], info["rank_threshold"] = z, thr
+            self.ep_info_buffer.append(info["episode"])
+            if "is_success" in info:
+                self.ep_success_buffer.append(bool(info["is_success"]))
+            self._episode_num += 1
+
+        def on_move(move: Move) -> bool:
+            self.num_timesteps += 1
+            dones, infos = np.array([move.done]), [move.info]
+            rewards, actions = np.array([move.reward], np.float32), np.array([move.action])
+            callback.update_locals({"self": self, "dones": dones, "infos": infos, "rewards": rewards, "actions": actions})
+            return bool(callback.on_step())
+
+        # Gumbel: the Gumbel draw already samples the move (Danihelka et al. 2022); PUCT samples the visit counts
+        choose = selected_action if self.search == "gumbel" else sample_visits(self._rng, self.temperature)
+        played = play_games(
+            search,
+            sim,
+            start,
+            n_simulations=self.n_simulations,
+            choose=choose,
+            n_games=n_games,
+            add_noise=True,
+            record=True,
+            on_move=on_move,
+            on_game=on_game,
+        )
+        if played.stopped:
+            return False
         search_s = search.stats["search_s"] - search_before
         self._sims_per_second = (search.stats["simulations"] - sims_before) / max(search_s, 1e-9)
         self._last_win_rate = wins / max(finished, 1)
         self._last_threshold = thresholds[-1] if thresholds else float("nan")
-        self._last_selfplay_s = elapsed
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
@@ -788,8 +787,11 @@ class R2Zero(BaseAlgorithm):
         c_puct: float | None = None,
         n_parallel: int = 50,
         support: bool = True,
+        search: str | None = None,
+        max_considered_actions: int | None = None,
     ) -> dict[str, Any] | list[dict[str, Any]]:
-        """Solve with MCTS guided by the network (no noise, most visited move, tree reuse).
+        """Solve with the search guided by the network, deterministically: no exploration noise, tree reuse, and
+        the search's choice at every move (PUCT: the most visited; Gumbel: sequential halving's survivor).
 
         It runs on :attr:`n_threads` torch threads (1 by default), so a model gives the same packings on
         every machine.
@@ -800,21 +802,33 @@ class R2Zero(BaseAlgorithm):
         :param c_puct: PUCT constant (default: the training setting).
         :param n_parallel: games searched together for a list of instances.
         :param support: centre-of-gravity constraint of the env built for item arrays.
+        :param search: ``"puct"`` or ``"gumbel"`` (default: the training setting).
+        :param max_considered_actions: Gumbel's root actions ``m`` (default: the training setting).
         :return: per game ``{"reward", "actions", "info"}`` (plus ``"positions"``, ``"sizes"`` for items);
             a list for a list of instances.
         """
+        n_sim = self.n_simulations if n_simulations is None else _int_at_least(n_simulations, 1, "n_simulations")
+        kind = self.search if search is None else _search_kind(search)
+        m = (
+            self.max_considered_actions
+            if max_considered_actions is None
+            else _int_at_least(max_considered_actions, 1, "max_considered_actions")
+        )
         with torch_threads(self.n_threads):
             return self._solve(
-                env_or_items, n_simulations=n_simulations, c_puct=c_puct, n_parallel=n_parallel, support=support
+                env_or_items, n_simulations=n_sim, c_puct=c_puct, n_parallel=n_parallel, support=support, search=kind, m=m
             )
 
-    def _solve(self, env_or_items: Any, *, n_simulations, c_puct, n_parallel, support) -> Any:
+    def _solve(self, env_or_items: Any, *, n_simulations, c_puct, n_parallel, support, search, m) -> Any:
         from sb3_r2.envs.binpack import BinPackEnv, default_max_candidates  # local: algorithm importable without envs
 
-        n_sim = self.n_simulations if n_simulations is None else _int_at_least(n_simulations, 1, "n_simulations")
+        def play(sim: Any, states: list[Any]) -> list[dict[str, Any]]:
+            tree_search = self._make_search(sim, len(states), c_puct=c_puct, search=search, max_considered_actions=m)
+            return [_result(g) for g in play_games(tree_search, sim, states, n_simulations=n_simulations).games]
+
         if hasattr(env_or_items, "step"):
             sim = as_simulator(env_or_items)
-            return run_search_games(self, sim, [sim.get_state()], n_sim, c_puct=c_puct)[0]
+            return play(sim, [sim.get_state()])[0]
         single = isinstance(env_or_items, np.ndarray) and env_or_items.ndim == 2
         item_sets = [np.asarray(env_or_items)] if single else [np.asarray(x) for x in env_or_items]
         if not item_sets:
@@ -833,55 +847,38 @@ class R2Zero(BaseAlgorithm):
             env.reset(options={"items": items})
             states.append(env.get_state())
         out: list[dict[str, Any]] = []
+        # one search per block (not a pool over all): each block's network calls batch the same games as before
         for lo in range(0, len(states), n_parallel):
-            out += run_search_games(self, env, states[lo : lo + n_parallel], n_sim, c_puct=c_puct)
+            out += play(env, states[lo : lo + n_parallel])
         for res in out:
             env.set_state(res.pop("state"))
             res["positions"], res["sizes"] = env.packing()
         return out[0] if single else out
 
 
+def _result(game: GameRecord) -> dict[str, Any]:
+    return {"reward": game.episode_return, "actions": game.moves, "info": game.info, "state": game.state}
+
+
 def run_search_games(
     model: R2Zero | None, sim: Any, states: list[Any], n_simulations: int, *, c_puct: float | None = None, search=None
 ) -> list[dict[str, Any]]:
-    """Play games from ``states`` to the end in lockstep, each move the most visited root action.
+    """Play games from ``states`` to the end in lockstep, each move the search's choice (a thin wrapper of
+    :func:`~sb3_r2.common.game_driver.play_games`, kept for its callers).
 
-    :param model: supplies the network evaluator and terminal values (ignored when ``search`` is given).
+    :param model: supplies the search (:meth:`R2Zero._make_search`; ignored when ``search`` is given).
     :param sim: the simulator.
     :param states: one start state per game.
     :param n_simulations: simulations per move.
     :param c_puct: PUCT constant override.
-    :param search: a ready :class:`BatchedMCTS` with at least ``len(states)`` trees (e.g. plain MCTS).
+    :param search: a ready search with at least ``len(states)`` trees (e.g. plain MCTS).
     :return: per game ``{"reward", "actions", "info", "state"}`` (``state``: the final simulator state).
     """
-    n = len(states)
     if search is None:
-        assert model is not None
-        search = model._make_search(sim, n, c_puct=c_puct)
-    search.set_roots(list(range(n)), states, None)
-    rets, acts = [0.0] * n, [[] for _ in range(n)]
-    cur, infos, active = list(states), [{} for _ in range(n)], list(range(n))
-    while active:
-        counts = search.search(active, n_simulations, add_noise=False)
-        fresh, still = [], []
-        for row, i in enumerate(active):
-            a = int(counts[row].argmax())
-            sim.set_state(cur[i])
-            _, r, term, trunc, info = sim.step(a)
-            rets[i] += float(r)
-            acts[i].append(a)
-            cur[i] = sim.get_state()
-            if term or trunc:
-                infos[i] = info
-                search.clear(i)
-                continue
-            still.append(i)
-            if not search.reroot(i, a):
-                fresh.append(i)
-        if fresh:
-            search.set_roots(fresh, [cur[i] for i in fresh], [rets[i] for i in fresh])
-        active = still
-    return [{"reward": rets[i], "actions": acts[i], "info": infos[i], "state": cur[i]} for i in range(n)]
+        if model is None:
+            raise ValueError("run_search_games needs a model or a search")
+        search = model._make_search(sim, len(states), c_puct=c_puct)
+    return [_result(g) for g in play_games(search, sim, states, n_simulations=n_simulations).games]
 
 
 def _json_ready(value: Any) -> Any:
@@ -899,6 +896,12 @@ def _int_at_least(value: Any, low: int, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     return int(value)
+
+
+def _search_kind(value: Any) -> str:
+    if value not in SEARCHES:
+        raise ValueError(f"search must be one of {', '.join(map(repr, SEARCHES))}, got {value!r}")
+    return str(value)
 
 
 def _positive(value: Any, name: str) -> float:

@@ -1,6 +1,7 @@
 """``sb3-r2 solve`` methods built on the tree search: ``r2``, ``r2-net`` and the plain ``mcts`` baseline.
 
-* ``r2``: MCTS guided by an R2Zero network (``--simulations`` per move, most visited move).
+* ``r2``: tree search guided by an R2Zero network (``--simulations`` per move; ``--search puct``: the most visited
+  move, ``--search gumbel``: Gumbel AlphaZero's sequential halving; default: the model's search).
 * ``r2-net``: the network alone, masked argmax at every move (appendix C's "network without MCTS").
 * ``mcts``: plain MCTS of appendix B, same tree code, uniform priors and one random roll-out per
   simulation, values = raw MDP return (no network, no ranking).
@@ -19,7 +20,8 @@ import numpy as np
 
 from sb3_r2.baselines import SolveOptions, SolveResult
 from sb3_r2.common.files import check_input_file
-from sb3_r2.common.mcts import BatchedMCTS, random_rollout_evaluator
+from sb3_r2.common.game_driver import play_games
+from sb3_r2.common.mcts import make_search, random_rollout_evaluator
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.envs.binpack import BinPackEnv
 
@@ -70,12 +72,21 @@ def load_model(model: str | None, dim: int, *, trust_pickle: bool = False):
 
 
 def solve_r2(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
-    """MCTS guided by the network, ``opts.simulations`` per move."""
+    """The search guided by the network, ``opts.simulations`` per move (``opts.search``: the model's by default)."""
     model = load_model(opts.model, dim, trust_pickle=opts.trust_pickle)
     # model.solve pins its own n_threads; the file of a model saved with n_threads=None would not
     with torch_threads(1):
-        res = model.solve(np.asarray(items), n_simulations=opts.simulations, support=opts.support)
-    return SolveResult(res["positions"], res["sizes"], extra={"simulations": opts.simulations})
+        res = model.solve(
+            np.asarray(items),
+            n_simulations=opts.simulations,
+            support=opts.support,
+            search=opts.search,
+            max_considered_actions=opts.max_considered_actions,
+        )
+    extra = {"simulations": opts.simulations}
+    if (opts.search or model.search) != "puct":  # PUCT's solutions files stay as they were
+        extra["search"] = opts.search or model.search
+    return SolveResult(res["positions"], res["sizes"], extra=extra)
 
 
 def solve_r2_net(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
@@ -91,14 +102,12 @@ def solve_r2_net(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult
 
 def solve_mcts(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """Plain MCTS (appendix B): ``opts.simulations`` per move, uniform priors, one random roll-out each."""
-    from sb3_r2.r2zero.r2zero import run_search_games
-
     env = BinPackEnv.sized_for(dim, len(items), support=opts.support)
     env.reset(options={"items": items})
     rng = np.random.default_rng(opts.seed)
     rollout_env = BinPackEnv.sized_for(dim, len(items), support=opts.support)
     evaluate = random_rollout_evaluator(rollout_env, lambda r: np.asarray(r, dtype=np.float64), rng)
-    search = BatchedMCTS(
+    search = make_search(
         env,
         evaluate,
         lambda r: np.asarray(r, dtype=np.float64),
@@ -108,7 +117,7 @@ def solve_mcts(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
         dirichlet_fraction=0.0,
         rng=rng,
     )
-    res = run_search_games(None, env, [env.get_state()], opts.simulations, search=search)[0]
-    env.set_state(res["state"])
+    game = play_games(search, env, [env.get_state()], n_simulations=opts.simulations).games[0]
+    env.set_state(game.state)
     pos, size = env.packing()
     return SolveResult(pos, size, extra={"simulations": opts.simulations})
