@@ -25,7 +25,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from sb3_r2.common.argtypes import non_negative_float, non_negative_int, optional_float, percentile_or_none, positive_int
+from sb3_r2.common.argtypes import (
+    finite_non_negative_float,
+    non_negative_float,
+    non_negative_int,
+    optional_float,
+    percentile_or_none,
+    positive_int,
+)
 from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
 from sb3_r2.common.files import atomic_path, check_writable, check_writable_folder
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
@@ -68,7 +75,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="root actions Gumbel samples and halves (default: 16)",
     )
     a.add_argument(
-        "--gumbel-scale", type=non_negative_float, default=1.0, help="scale of Gumbel's self-play draws, 0 = none (default: 1)"
+        "--gumbel-scale",
+        type=finite_non_negative_float,
+        default=1.0,
+        help="scale of Gumbel's self-play draws, 0 = none (default: 1)",
     )
     a.add_argument("--value-loss-coef", type=float, default=1.0, help="weight of the value loss (default: 1)")
     a.add_argument("--embed-dim", type=positive_int, default=128, help="candidate embedding width (default: 128)")
