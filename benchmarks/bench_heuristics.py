@@ -20,7 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions
-from sb3_r2.cli import solve_instances
+from sb3_r2.baselines.runner import solve_instances
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.instances import InstanceSet
 

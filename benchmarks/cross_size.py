@@ -22,9 +22,9 @@ import time
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions
-from sb3_r2.benchmark import SHIPPED_SIZE, test_set
-from sb3_r2.cli import solve_instances
-from sb3_r2.r2zero.solve import default_model_path
+from sb3_r2.baselines.runner import solve_instances
+from sb3_r2.experiments.benchmark import SHIPPED_SIZE, test_set
+from sb3_r2.r2zero.inference import default_model_path
 
 
 def main() -> None:

@@ -78,7 +78,7 @@ def evaluate(args: argparse.Namespace) -> None:
     import numpy as np
 
     from sb3_r2.envs.instances import load_instances
-    from sb3_r2.r2zero.solve import load_model
+    from sb3_r2.r2zero.inference import load_model
 
     inst = load_instances(args.evaluate)
     model = load_model(args.model, inst.dim)

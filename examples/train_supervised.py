@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
-from sb3_r2.baselines.supervised import DEFAULT_TRAIN, greedy_packing, train_supervised
+from sb3_r2.baselines.supervised import DEFAULT_TRAIN, train_supervised
 from sb3_r2.envs.generator import generate
+from sb3_r2.r2zero.inference import greedy_packing
 
 #: dim -> (n_instances, epochs) of the shipped models (a few minutes each on a 2-core CPU)
 SETTINGS = {2: (4000, 8), 3: (2500, 6)}

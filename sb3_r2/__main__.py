@@ -1,3 +1,3 @@
-from sb3_r2.cli import console_main
+from sb3_r2.experiments.cli import console_main
 
 raise SystemExit(console_main())

@@ -6,7 +6,8 @@ from collections.abc import Callable
 
 import pytest
 
-from sb3_r2 import cli
+from sb3_r2.baselines import runner
+from sb3_r2.experiments import cli
 
 
 @pytest.fixture
@@ -19,14 +20,14 @@ def instances_file(tmp_path):
 
 @pytest.fixture
 def solve_calls(monkeypatch) -> list[str]:
-    """The instances ``solve`` starts solving (a spy on ``cli._solve_one``)."""
-    calls, real = [], cli._solve_one
+    """The instances ``solve`` starts solving (a spy on ``runner._solve_one``)."""
+    calls, real = [], runner._solve_one
 
     def spy(method, dim, opts, iid, items):
         calls.append(iid)
         return real(method, dim, opts, iid, items)
 
-    monkeypatch.setattr(cli, "_solve_one", spy)
+    monkeypatch.setattr(runner, "_solve_one", spy)
     return calls
 
 

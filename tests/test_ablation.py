@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch as th
 
-from sb3_r2.ablation import (
+from sb3_r2.experiments.ablation import (
     REWARD_BINS,
     GameRewardRecorder,
     parse_percentile,
@@ -24,7 +24,7 @@ from sb3_r2.ablation import (
     setting_label,
     summarize_seeds,
 )
-from sb3_r2.cli import main
+from sb3_r2.experiments.cli import main
 
 th.set_num_threads(1)
 

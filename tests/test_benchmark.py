@@ -8,9 +8,9 @@ import os
 import numpy as np
 import pytest
 
-from sb3_r2.benchmark import score
-from sb3_r2.cli import main
 from sb3_r2.envs import Solution, load_solutions
+from sb3_r2.experiments.benchmark import score
+from sb3_r2.experiments.cli import main
 
 pytest.importorskip("ortools")
 
@@ -51,7 +51,7 @@ def test_infeasible_solver_results_score_zero():
 
 
 def test_head_to_head_counts_wins_ties_losses_per_instance(tmp_path):
-    from sb3_r2.benchmark import write_head_to_head
+    from sb3_r2.experiments.benchmark import write_head_to_head
 
     def row(method, instance, reward):
         return {"dim": 3, "n_items": 20, "method": method, "instance": instance, "reward": reward}
@@ -70,7 +70,7 @@ def test_head_to_head_counts_wins_ties_losses_per_instance(tmp_path):
 )
 def test_cpsat_cells_keep_jobs_times_workers_within_the_cores(monkeypatch, method, jobs, workers, expected):
     from sb3_r2.baselines import SolveOptions
-    from sb3_r2.benchmark import cell_jobs
+    from sb3_r2.experiments.benchmark import cell_jobs
 
     monkeypatch.setattr(os, "cpu_count", lambda: 6 if jobs == 8 else 2)
     assert cell_jobs(method, jobs, SolveOptions(workers=workers)) == expected
@@ -95,13 +95,13 @@ def test_a_folder_is_not_resumed_with_other_settings(tmp_path, capsys):
 def test_an_interrupted_cell_keeps_its_solved_instances(tmp_path, monkeypatch, capsys, jobs):
     """Killed mid-cell, the benchmark resumes with only the unsolved instances and ends with the packings of an
     uninterrupted run (mcts is seeded per instance); the partial file is gone once the cell is written."""
-    from sb3_r2 import cli
+    from sb3_r2.baselines import runner
 
     argv = ["benchmark", "--quick", "--dims", "2", "--count", "4", "--methods", "mcts", "--no-figures", "--simulations", "4"]
     assert main([*argv, "--out", str(tmp_path / "whole")]) == 0
     whole = load_solutions(tmp_path / "whole" / "solutions" / "2d_10_mcts.json")[2]
 
-    solve_one, calls = cli._solve_one, []
+    solve_one, calls = runner._solve_one, []
 
     def interrupted(method, dim, opts, iid, items):
         if len(calls) == 2:
@@ -110,21 +110,21 @@ def test_an_interrupted_cell_keeps_its_solved_instances(tmp_path, monkeypatch, c
         return solve_one(method, dim, opts, iid, items)
 
     out = tmp_path / "resumed"
-    monkeypatch.setattr(cli, "_solve_one", interrupted)
+    monkeypatch.setattr(runner, "_solve_one", interrupted)
     assert main([*argv, "--out", str(out)]) == 130  # jobs 1 here: the patch does not reach worker processes
     partial = out / "solutions" / "2d_10_mcts.partial.jsonl"
     assert not (out / "solutions" / "2d_10_mcts.json").exists() and len(partial.read_text().splitlines()) == 3  # header + 2
     with open(partial, "a") as f:
         f.write('{"id": "2d-10')  # a kill in the middle of the next append
-    monkeypatch.setattr(cli, "_solve_one", solve_one)
+    monkeypatch.setattr(runner, "_solve_one", solve_one)
     solved = []
-    real = cli.solve_instances
+    real = runner.solve_instances
 
     def spy(inst, *a, **k):
         solved.extend(inst.ids)
         return real(inst, *a, **k)
 
-    monkeypatch.setattr(cli, "solve_instances", spy)
+    monkeypatch.setattr(runner, "solve_instances", spy)
     assert main([*argv, "--out", str(out), "--jobs", str(jobs)]) == 0
     assert "resuming, 2 of 4 instances already solved" in capsys.readouterr().err
     assert solved == [s.id for s in whole[2:]] and calls == [s.id for s in whole[:2]]

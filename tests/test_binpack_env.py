@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import sb3_r2  # noqa: F401
-from sb3_r2.baselines.replay import replay_packing
+from sb3_r2.baselines.known_packing import replay_packing
 from sb3_r2.envs import BinPackEnv, check_packing, generate, packing_reward
 
 

@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from sb3_r2.cli import main
 from sb3_r2.envs import check_packing, load_instances, load_solutions, packing_reward
+from sb3_r2.experiments.cli import main
 
 
 @pytest.fixture
@@ -91,7 +91,7 @@ def test_first_instance_is_not_timed_with_the_set_up(monkeypatch, instances_file
     """A process's one-off set-up (loading a model, compiling kernels) is paid by an untimed warm-up solve."""
     import time
 
-    from sb3_r2 import cli
+    from sb3_r2.baselines import runner
     from sb3_r2.baselines.lego import solve as lego
 
     calls = []
@@ -102,17 +102,17 @@ def test_first_instance_is_not_timed_with_the_set_up(monkeypatch, instances_file
         calls.append(len(items))
         return lego(items, dim, opts)
 
-    monkeypatch.setattr(cli, "get_method", lambda name: slow_first)
-    sols = cli.solve_instances(load_instances(instances_file), "lego", cli.SolveOptions())
+    monkeypatch.setattr(runner, "get_method", lambda name: slow_first)
+    sols = runner.solve_instances(load_instances(instances_file), "lego", runner.SolveOptions())
     assert calls[0] == 2 and calls[1:] == [6] * 4  # the two-item warm-up, then the instances
     assert max(s.seconds for s in sols) < 0.25
 
 
 def _interrupt_after(monkeypatch, k: int) -> list[str]:
     """Make ``_solve_one`` raise KeyboardInterrupt (a Ctrl-C) once ``k`` instances are solved."""
-    from sb3_r2 import cli
+    from sb3_r2.baselines import runner
 
-    solve_one, calls = cli._solve_one, []
+    solve_one, calls = runner._solve_one, []
 
     def interrupted(method, dim, opts, iid, items):
         if len(calls) == k:
@@ -120,7 +120,7 @@ def _interrupt_after(monkeypatch, k: int) -> list[str]:
         calls.append(iid)
         return solve_one(method, dim, opts, iid, items)
 
-    monkeypatch.setattr(cli, "_solve_one", interrupted)
+    monkeypatch.setattr(runner, "_solve_one", interrupted)
     return calls
 
 
@@ -128,7 +128,7 @@ def _interrupt_after(monkeypatch, k: int) -> list[str]:
 def test_an_interrupted_solve_resumes(tmp_path, instances_file, monkeypatch, capsys, jobs):
     """Ctrl-C keeps the solved instances; the same command solves only the others and writes the packings of an
     uninterrupted run (mcts is seeded per instance), then removes the partial file."""
-    from sb3_r2 import cli
+    from sb3_r2.baselines import runner
 
     argv = ["solve", "--method", "mcts", "--simulations", "6", "--instances", str(instances_file)]
     assert main([*argv, "--out", str(tmp_path / "whole.json"), "--quiet"]) == 0
@@ -139,13 +139,13 @@ def test_an_interrupted_solve_resumes(tmp_path, instances_file, monkeypatch, cap
         assert main([*argv, "--out", str(out)]) == 130  # jobs 1 here: the patch does not reach worker processes
     assert "kept in" in capsys.readouterr().err and not out.exists()
     assert len(partial.read_text().splitlines()) == 3  # the header and two solutions
-    solved, real = [], cli.solve_instances
+    solved, real = [], runner.solve_instances
 
     def spy(inst, *a, **k):
         solved.extend(inst.ids)
         return real(inst, *a, **k)
 
-    monkeypatch.setattr(cli, "solve_instances", spy)
+    monkeypatch.setattr(runner, "solve_instances", spy)
     assert main([*argv, "--out", str(out), "--jobs", str(jobs)]) == 0
     captured = capsys.readouterr()
     assert "resuming, 2 of 4 instances already solved" in captured.err and "(2 kept from an earlier run)" in captured.out

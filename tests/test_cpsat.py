@@ -25,10 +25,10 @@ from sb3_r2.baselines.cpsat import (
     solve,
     solve_cpsat,
 )
-from sb3_r2.cli import main
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import bin_cost, check_packing, ideal_cost, packing_reward
 from sb3_r2.envs.instances import load_solutions
+from sb3_r2.experiments.cli import main
 
 EXTRA_KEYS = {"optimal", "status", "objective", "bound", "feasible", "source", "workers", "time_limit"}
 

@@ -14,9 +14,9 @@ from hypothesis import strategies as st
 from sb3_r2.baselines import MissingDependencyError, SolveOptions, get_method
 from sb3_r2.baselines import extreme_points as ep
 from sb3_r2.baselines import rectpack_portfolio as rp
-from sb3_r2.cli import main
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import check_packing, orientations, packing_reward
+from sb3_r2.experiments.cli import main
 
 
 def _reward(items, res) -> float:

@@ -107,7 +107,7 @@ def test_the_side_bound_edges(tmp_path, side, ok):
 
 
 def test_generate_refuses_a_side_above_the_bound(tmp_path, capsys):
-    from sb3_r2.cli import main
+    from sb3_r2.experiments.cli import main
 
     out = tmp_path / "big.json"
     assert main(["generate", "--dim", "2", "--n-items", "3", "--side", str(MAX_ITEM_SIDE + 1), "--out", str(out)]) == 2
@@ -196,7 +196,7 @@ _CLI_FUZZ = textwrap.dedent(
     from hypothesis import given, settings, HealthCheck
     sys.path.insert(0, os.environ["TESTS_DIR"])
     from test_instances_malformed import _raw
-    from sb3_r2.cli import main
+    from sb3_r2.experiments.cli import main
 
     folder = tempfile.mkdtemp()
     outcomes = {0: 0, 2: 0}

@@ -270,7 +270,7 @@ def test_replay_collate_pads():
 
 
 def test_cli_train_and_solve(tmp_path, capsys):
-    from sb3_r2.cli import main
+    from sb3_r2.experiments.cli import main
 
     model_path = str(tmp_path / "m.zip")
     rc = main(
@@ -370,9 +370,9 @@ def test_solve_is_not_capped_by_a_small_models_action_space():
 def test_r2_net_is_not_capped_by_a_small_models_action_space(tmp_path, monkeypatch):
     """``r2-net`` plays the network over the env's default candidates, not the model's K."""
     from sb3_r2.baselines import SolveOptions
+    from sb3_r2.baselines.search_methods import solve_r2_net
     from sb3_r2.envs import check_packing, generate
     from sb3_r2.envs.binpack import BinPackEnv
-    from sb3_r2.r2zero.solve import solve_r2_net
 
     model = R2Zero("SetPolicy", gym.make("BinPack3D-v0", n_items=3, max_candidates=8), seed=0, device="cpu")
     path = tmp_path / "k8.zip"

@@ -21,8 +21,7 @@ from hypothesis import strategies as st
 from stable_baselines3.common import save_util
 
 from sb3_r2 import R2Zero
-from sb3_r2.baselines import SolveOptions, supervised
-from sb3_r2.cli import main
+from sb3_r2.baselines import SolveOptions, search_methods, supervised
 from sb3_r2.common.checkpoint import TrainingCheckpoint
 from sb3_r2.common.files import atomic_write
 from sb3_r2.common.serialization import (
@@ -32,7 +31,9 @@ from sb3_r2.common.serialization import (
     space_from_spec,
     space_to_spec,
 )
-from sb3_r2.r2zero import sizes, solve
+from sb3_r2.experiments import budgeted_training as sizes
+from sb3_r2.experiments.cli import main
+from sb3_r2.r2zero import inference
 from sb3_r2.r2zero.r2zero import GameReplay
 
 th.set_num_threads(1)
@@ -45,7 +46,7 @@ TINY = {
     "batch_size": 8,
     "policy_kwargs": {"embed_dim": 16, "head_dim": 16},
 }
-SHIPPED = pathlib.Path(solve.default_model_path(2)).parent
+SHIPPED = pathlib.Path(inference.default_model_path(2)).parent
 
 
 class Touch:
@@ -121,9 +122,9 @@ LOADERS = {
     "R2Zero.load(env)": lambda p: R2Zero.load(p, env=_env(), device="cpu"),
     "R2Zero.load(stream)": lambda p: R2Zero.load(io.BytesIO(p.read_bytes()), device="cpu"),
     "warm_start": lambda p: R2Zero.warm_start(p, _env(6), device="cpu"),
-    "load_model": lambda p: solve.load_model(str(p), 2),
-    "solve_r2": lambda p: solve.solve_r2(np.ones((2, 2), np.int64), 2, SolveOptions(model=str(p), simulations=2)),
-    "solve_r2_net": lambda p: solve.solve_r2_net(np.ones((2, 2), np.int64), 2, SolveOptions(model=str(p))),
+    "load_model": lambda p: inference.load_model(str(p), 2),
+    "solve_r2": lambda p: search_methods.solve_r2(np.ones((2, 2), np.int64), 2, SolveOptions(model=str(p), simulations=2)),
+    "solve_r2_net": lambda p: search_methods.solve_r2_net(np.ones((2, 2), np.int64), 2, SolveOptions(model=str(p))),
     "supervised": lambda p: supervised.solve(np.ones((2, 2), np.int64), 2, SolveOptions(model=str(p))),
 }
 
@@ -204,7 +205,7 @@ def test_trust_pickle_and_custom_objects_let_a_crafted_file_load(crafted, marker
     R2Zero.warm_start(crafted, _env(6), device="cpu", trust_pickle=True)
     assert marker.exists()
     marker.unlink()
-    assert solve.load_model(str(crafted), 2, trust_pickle=True) is not None
+    assert inference.load_model(str(crafted), 2, trust_pickle=True) is not None
     assert marker.exists()
 
 

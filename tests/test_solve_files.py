@@ -14,12 +14,12 @@ from dataclasses import asdict
 import numpy as np
 import pytest
 
-from sb3_r2 import cli
-from sb3_r2.baselines import SolveOptions
-from sb3_r2.cli import main, model_sha256, partial_path, solve_to_file
+from sb3_r2.baselines import SolveOptions, runner
+from sb3_r2.baselines.runner import model_sha256, partial_path, solve_to_file
 from sb3_r2.common.files import write_json_atomic
 from sb3_r2.envs import InstanceFileError, load_instances, load_solutions
 from sb3_r2.envs.instances import PARTIAL_FORMAT, solution_record
+from sb3_r2.experiments.cli import main
 
 
 def _links(tmp_path, instances_file, kind: str) -> tuple[str, str]:
@@ -127,7 +127,7 @@ def test_atomic_writes_leave_nothing_behind_and_never_write_nan(tmp_path):
 
 
 def _fail_after(monkeypatch, k: int, exc: BaseException) -> None:
-    real, calls = cli._solve_one, []
+    real, calls = runner._solve_one, []
 
     def failing(method, dim, opts, iid, items):
         if len(calls) == k:
@@ -135,7 +135,7 @@ def _fail_after(monkeypatch, k: int, exc: BaseException) -> None:
         calls.append(iid)
         return real(method, dim, opts, iid, items)
 
-    monkeypatch.setattr(cli, "_solve_one", failing)
+    monkeypatch.setattr(runner, "_solve_one", failing)
 
 
 def test_a_header_only_partial_file_does_not_block_the_corrected_rerun(tmp_path, instances_file, monkeypatch):
@@ -189,7 +189,7 @@ def test_a_kept_line_with_nan_is_refused_and_no_file_holds_nan(one_line_error, t
 
 
 def _r2_net_model(tmp_path) -> str:
-    from sb3_r2.r2zero.solve import default_model_path
+    from sb3_r2.r2zero.inference import default_model_path
 
     path = tmp_path / "model.zip"
     shutil.copy(default_model_path(2), path)
@@ -221,12 +221,12 @@ def test_resume_compares_the_model_content_not_its_path(one_line_error, tmp_path
 
 
 def test_the_default_model_is_hashed_too():
-    from sb3_r2.baselines.supervised import default_model_path as supervised_model
-    from sb3_r2.r2zero.solve import default_model_path
+    from sb3_r2.r2zero.inference import default_model_path
 
     for method in ("r2", "r2-net", "r2-cpsat"):
         assert model_sha256(method, 3, SolveOptions()) == hashlib.sha256(default_model_path(3).read_bytes()).hexdigest()
-    assert model_sha256("supervised", 2, SolveOptions()) == hashlib.sha256(supervised_model(2).read_bytes()).hexdigest()
+    supervised = default_model_path(2, "supervised")
+    assert model_sha256("supervised", 2, SolveOptions()) == hashlib.sha256(supervised.read_bytes()).hexdigest()
     assert model_sha256("lego", 2, SolveOptions(model="/does/not/matter")) is None
     with pytest.raises(FileNotFoundError):
         model_sha256("r2", 2, SolveOptions(model="/no/such/model.zip"))
@@ -238,7 +238,7 @@ def test_a_header_without_the_model_hash_is_refused_for_a_model_method(tmp_path,
     out = tmp_path / "sol.json"
     opts = SolveOptions(simulations=2)
     run = {"method": "r2-net", "dim": 2, "options": asdict(opts)}
-    sols = cli.solve_instances(inst, "r2-net", opts)
+    sols = runner.solve_instances(inst, "r2-net", opts)
     with open(partial_path(out), "w") as f:
         f.write(json.dumps({"format": PARTIAL_FORMAT, "run": run}) + "\n")
         f.write(json.dumps(solution_record(sols[0])) + "\n")

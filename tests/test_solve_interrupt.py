@@ -14,8 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from sb3_r2 import cli
-from sb3_r2.cli import main, partial_path
+from sb3_r2.baselines import runner
+from sb3_r2.baselines.runner import partial_path
+from sb3_r2.experiments import cli
+from sb3_r2.experiments.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -111,7 +113,7 @@ def test_a_signal_lost_in_a_ctypes_callback_still_stops_after_the_instance(tmp_p
     inst = tmp_path / "inst.json"
     assert main(["generate", "--dim", "2", "--n-items", "5", "--count", "3", "--out", str(inst)]) == 0
     capsys.readouterr()
-    calls, real = [], cli._solve_one
+    calls, real = [], runner._solve_one
     callback = ctypes.CFUNCTYPE(None)(lambda: signal.raise_signal(signal.SIGTERM))
 
     def solve_one(method, dim, opts, iid, items):
@@ -120,7 +122,7 @@ def test_a_signal_lost_in_a_ctypes_callback_still_stops_after_the_instance(tmp_p
         calls.append(iid)
         return real(method, dim, opts, iid, items)
 
-    monkeypatch.setattr(cli, "_solve_one", solve_one)
+    monkeypatch.setattr(runner, "_solve_one", solve_one)
     handlers, hook = [signal.getsignal(s) for s in cli.STOP_SIGNALS], sys.unraisablehook
     out = tmp_path / "sol.json"
     assert main(["solve", "--method", "lego", "--instances", str(inst), "--out", str(out), "--quiet"]) == 128 + signal.SIGTERM

@@ -13,9 +13,10 @@ import threading
 
 import pytest
 
-from sb3_r2.cli import main, partial_path
+from sb3_r2.baselines.runner import partial_path
 from sb3_r2.common.files import atomic_path, atomic_write, check_writable, write_json_atomic
 from sb3_r2.envs import InstanceFileError, load_instances, load_solutions
+from sb3_r2.experiments.cli import main
 
 needs_root = pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() != 0, reason="mknod needs root")
 
@@ -92,7 +93,7 @@ def test_solve_refuses_a_special_partial_file(one_line_error, tmp_path, instance
 
 
 def _model_copy(tmp_path) -> str:
-    from sb3_r2.r2zero.solve import default_model_path
+    from sb3_r2.r2zero.inference import default_model_path
 
     path = tmp_path / "model.zip"
     shutil.copy(default_model_path(2), path)
@@ -119,7 +120,7 @@ def test_solve_never_overwrites_its_model(one_line_error, tmp_path, instances_fi
 
 
 def test_solve_never_overwrites_the_default_model(one_line_error, tmp_path, instances_file, capsys, monkeypatch, solve_calls):
-    import sb3_r2.r2zero.solve as r2solve
+    import sb3_r2.r2zero.inference as r2solve
 
     model = _model_copy(tmp_path)  # stands for the shipped model: never risk the real one
     monkeypatch.setattr(r2solve, "default_model_path", lambda dim: model)
@@ -207,7 +208,7 @@ def test_a_key_twice_in_one_object_is_refused(tmp_path, text, key):
 
 
 def test_a_model_folder_is_called_a_folder(one_line_error, tmp_path, instances_file, capsys):
-    from sb3_r2.r2zero.solve import load_model
+    from sb3_r2.r2zero.inference import load_model
 
     for method in ("r2", "r2-net", "supervised"):
         argv = ["solve", "--method", method, "--model", str(tmp_path), "--instances", str(instances_file)]

@@ -7,18 +7,18 @@ import pytest
 import torch as th
 
 from sb3_r2.baselines import SolveOptions, get_method
-from sb3_r2.baselines.supervised import default_model_path, greedy_packing, optimal_demonstrations, train_supervised
+from sb3_r2.baselines.supervised import optimal_demonstrations, train_supervised
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import bin_cost, check_packing, packing_reward
-from sb3_r2.r2zero.solve import load_model
+from sb3_r2.r2zero.inference import default_model_path, greedy_packing, load_model
 
 th.set_num_threads(1)
 
 
 def _shipped(dim: int):
     # the models ship inside the package: a missing one is a packaging bug, not a reason to skip
-    return default_model_path(dim)
+    return default_model_path(dim, "supervised")
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -104,7 +104,7 @@ def test_supervised_model_errors(tmp_path):
 @pytest.mark.parametrize(("dim", "n"), [(2, 10), (2, 14), (3, 10)])
 def test_r2_cpsat_feasible_and_never_worse_than_r2(dim, n):
     pytest.importorskip("ortools")
-    from sb3_r2.r2zero.solve import default_model_path as r2_model
+    r2_model = default_model_path
 
     r2_model(dim)  # raises if the shipped model is missing
     items = generate(dim, n, 10, 11)

@@ -17,9 +17,9 @@ import pytest
 import torch as th
 
 from sb3_r2 import R2Zero
-from sb3_r2.cli import main
 from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
 from sb3_r2.common.files import atomic_path, write_json_atomic
+from sb3_r2.experiments.cli import main
 
 TINY = {
     "n_simulations": 3,

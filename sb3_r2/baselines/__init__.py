@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from sb3_r2.common.episodes import play
+
 __all__ = ["METHODS", "MissingDependencyError", "SolveOptions", "SolveResult", "get_method", "play", "score"]
 
 
@@ -63,19 +65,6 @@ def score(solution: Any) -> float:
     return 0.0 if solution.extra.get("feasible", True) is False else float(solution.reward)
 
 
-def play(env: Any, items: np.ndarray, choose: Callable[[dict[str, np.ndarray]], int]) -> tuple[np.ndarray, np.ndarray, float]:
-    """Play one episode of ``items`` in ``env`` (a ``BinPackEnv``), ``choose(obs)`` picking every move.
-
-    :return: ``(positions, sizes, reward)`` of the final packing.
-    """
-    obs, _ = env.reset(options={"items": items})
-    done, reward = False, 0.0
-    while not done:
-        obs, reward, done, _, _ = env.step(choose(obs))
-    pos, size = env.packing()
-    return pos, size, float(reward)
-
-
 class MissingDependencyError(ImportError):
     """A method needs an optional dependency that is not installed."""
 
@@ -87,9 +76,9 @@ METHODS: dict[str, str] = {
     "rectpack": "sb3_r2.baselines.rectpack_portfolio:solve",
     "ep": "sb3_r2.baselines.extreme_points:solve",
     "ep-cpsat": "sb3_r2.baselines.extreme_points:solve_ep_cpsat",
-    "mcts": "sb3_r2.r2zero.solve:solve_mcts",
-    "r2": "sb3_r2.r2zero.solve:solve_r2",
-    "r2-net": "sb3_r2.r2zero.solve:solve_r2_net",
+    "mcts": "sb3_r2.baselines.search_methods:solve_mcts",
+    "r2": "sb3_r2.baselines.search_methods:solve_r2",
+    "r2-net": "sb3_r2.baselines.search_methods:solve_r2_net",
     "r2-cpsat": "sb3_r2.baselines.r2_cpsat:solve",
     "supervised": "sb3_r2.baselines.supervised:solve",
 }

@@ -70,7 +70,7 @@ from typing import Any
 import numpy as np
 from ortools.sat.python import cp_model
 
-from sb3_r2.baselines import SolveOptions, SolveResult
+from sb3_r2.baselines import SolveOptions, SolveResult, lego
 from sb3_r2.envs.geometry import (
     bin_cost,
     check_item_sides,
@@ -617,8 +617,6 @@ def solve_cpsat(
             raise ValueError(f"the hint is not a feasible packing: {errors[0]}")
         fallback = (hp, hs)
     else:
-        from sb3_r2.baselines import lego
-
         r = lego.solve(items, dim, SolveOptions(support=support))
         fallback = (np.asarray(r.positions, dtype=np.int64), np.asarray(r.sizes, dtype=np.int64))
     # Every cost is an integer, so a fractional bound rounds down.

@@ -47,6 +47,7 @@ import numba as nb
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions, SolveResult
+from sb3_r2.baselines.lego import lego_pack
 from sb3_r2.envs.geometry import bin_cost, check_item_sides, orientations, packing_cost
 
 __all__ = ["DEFAULT_CPSAT_TIME_LIMIT", "PROGRESS_MIN_ITEMS", "ep_pack", "item_orders", "solve", "solve_ep_cpsat"]
@@ -394,8 +395,6 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     assert best is not None
     # a first start cut short means a huge instance, whose Lego set-up alone would overrun the limit
     if opts.extra.get("lego", True) and not cut and (deadline is None or time.perf_counter() < deadline):
-        from sb3_r2.baselines.lego import lego_pack
-
         lego = lego_pack(items, dim, support=opts.support, deadline=deadline)
         if lego is not None:
             c = packing_cost(*lego)
@@ -415,7 +414,7 @@ def solve_ep_cpsat(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResu
 
     :return: the packing; ``extra`` holds the CP-SAT extras plus ``ep_seconds`` and ``ep_cost``.
     """
-    from sb3_r2.baselines.cpsat import solve_cpsat
+    from sb3_r2.baselines.cpsat import solve_cpsat  # here: ortools is optional (sb3-r2[solvers]), ep runs without it
 
     t0 = time.perf_counter()
     total = DEFAULT_CPSAT_TIME_LIMIT if opts.time_limit is None else float(opts.time_limit)

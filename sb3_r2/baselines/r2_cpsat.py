@@ -1,6 +1,6 @@
 """``r2-cpsat`` (beyond the paper): the R2 packing handed to CP-SAT as a solution hint and upper bound.
 
-R2 (MCTS guided by the trained network, :func:`sb3_r2.r2zero.solve.solve_r2`) packs the instance first;
+R2 (MCTS guided by the trained network, :func:`sb3_r2.baselines.search_methods.solve_r2`) packs the instance first;
 CP-SAT (:func:`sb3_r2.baselines.cpsat.solve_cpsat`, the paper's solver baseline, appendix B) then gets
 the rest of the total time budget with that packing as a complete hint and its cost as an upper bound,
 so the result is never worse than R2's. The pattern is ``ep-cpsat``'s
@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from sb3_r2.baselines import SolveOptions, SolveResult
+from sb3_r2.baselines import SolveOptions, SolveResult, search_methods
 from sb3_r2.envs.geometry import packing_cost
 
 __all__ = ["DEFAULT_TIME_LIMIT", "MIN_CPSAT_SECONDS", "solve"]
@@ -36,14 +36,13 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
         ``optimal``, ``bound`` ...) plus ``r2_seconds``, ``r2_cost``, ``cpsat_seconds``, ``improved``
         (CP-SAT found a strictly cheaper packing than R2) and ``simulations``.
     """
-    from sb3_r2.baselines.cpsat import solve_cpsat
-    from sb3_r2.r2zero.solve import solve_r2
+    from sb3_r2.baselines.cpsat import solve_cpsat  # here: ortools is optional, get_method reports it missing
 
     total = DEFAULT_TIME_LIMIT if opts.time_limit is None else float(opts.time_limit)
     if not total > 0:
         raise ValueError(f"time_limit must be positive, got {opts.time_limit!r}")
     t0 = time.perf_counter()
-    r2 = solve_r2(items, dim, opts)
+    r2 = search_methods.solve_r2(items, dim, opts)
     r2_seconds = time.perf_counter() - t0
     r2_cost = packing_cost(r2.positions, r2.sizes)
     budget = max(MIN_CPSAT_SECONDS, total - r2_seconds)

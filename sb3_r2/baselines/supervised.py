@@ -3,14 +3,14 @@ trained to imitate optimal action sequences, then played greedily.
 
 The generator (appendix A) cuts the square/cube into the items, so every instance comes with an optimal
 packing (reward exactly 1). Replaying that packing through the environment's legal actions in (height,
-depth, width) order (:func:`sb3_r2.baselines.replay.replay_packing`) gives an optimal action sequence
+depth, width) order (:func:`sb3_r2.baselines.known_packing.replay_packing`) gives an optimal action sequence
 ``a_0 .. a_{N-1}``; each ``(s_t, a_t)`` is a training pair. The policy head of the R2 network
 (:class:`~sb3_r2.r2zero.policies.SetNetwork`, sec. 4.2) is trained on them "as a one-class classification
 problem": cross-entropy of the masked softmax over the legal candidates to the optimal one. Items of equal
 shape are already one candidate in the env, so the target is unique; of the several optimal moves a state
 may have, the target is the one the (height, depth, width) order picks. The value head is not trained.
 
-The weights are saved in the R2Zero model format (``R2Zero.save``), so :func:`sb3_r2.r2zero.solve.load_model`,
+The weights are saved in the R2Zero model format (``R2Zero.save``), so :func:`sb3_r2.r2zero.inference.load_model`,
 ``R2Zero.load`` and ``predict`` work on them. :func:`solve` (``sb3-r2 solve --method supervised``) plays the
 network's masked argmax at every move, like ``r2-net``. The shipped models
 ``sb3_r2/models/supervised{2,3}d_10.zip`` are trained by ``examples/train_supervised.py``.
@@ -18,23 +18,21 @@ network's masked argmax at every move, like ``r2-net``. The shipped models
 
 from __future__ import annotations
 
-import importlib.resources
 import time
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch as th
 
-from sb3_r2.baselines import SolveOptions, SolveResult, play
-from sb3_r2.baselines.replay import action_for
+from sb3_r2.baselines import SolveOptions, SolveResult
+from sb3_r2.baselines.known_packing import action_for
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.generator import generate
+from sb3_r2.r2zero.inference import default_model_path, greedy_packing, load_model
+from sb3_r2.r2zero.r2zero import R2Zero
 
 __all__ = [
-    "default_model_path",
-    "greedy_packing",
     "optimal_demonstrations",
     "solve",
     "train_supervised",
@@ -42,20 +40,6 @@ __all__ = [
 
 #: Training settings of the shipped models (``examples/train_supervised.py``).
 DEFAULT_TRAIN = {"n_instances": 4000, "epochs": 8, "batch_size": 128, "learning_rate": 1e-3}
-
-
-def default_model_path(dim: int) -> Path:
-    """Path of the shipped supervised model ``sb3_r2/models/supervised{dim}d_10.zip``.
-
-    :raises FileNotFoundError: when it is not installed.
-    """
-    path = Path(str(importlib.resources.files("sb3_r2") / "models" / f"supervised{dim}d_10.zip"))
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"no shipped supervised model for {dim}D ({path} is missing); pass --model PATH "
-            "or train one with examples/train_supervised.py"
-        )
-    return path
 
 
 def optimal_demonstrations(
@@ -149,8 +133,6 @@ def train_supervised(
     :param verbose: 1 prints one line per epoch.
     :return: the :class:`~sb3_r2.r2zero.R2Zero` model; ``model.supervised_info`` holds the training log.
     """
-    from sb3_r2.r2zero.r2zero import R2Zero
-
     for name, v in (("epochs", epochs), ("batch_size", batch_size)):
         if isinstance(v, bool) or int(v) != v or v < 1:
             raise ValueError(f"{name} must be a positive integer, got {v!r}")
@@ -206,35 +188,10 @@ def _accuracy(net, pairs: Sequence[tuple[np.ndarray, int]], batch_size: int = 51
     return hits / len(pairs)
 
 
-@th.no_grad()
-def greedy_packing(model, items: np.ndarray, dim: int, *, support: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
-    """Play the network's masked argmax at every move.
-
-    The network reads any number of candidates, so the env keeps its own default candidate cap for
-    ``len(items)`` (not the model's ``K``).
-
-    :return: ``(positions, sizes, reward)``.
-    """
-    items = np.asarray(items)
-    env = BinPackEnv.sized_for(dim, len(items), support=support)
-    net = model.policy.net
-
-    device = next(net.parameters()).device
-
-    @th.no_grad()
-    def choose(obs: dict[str, np.ndarray]) -> int:
-        m = int(obs["action_mask"].sum())  # the env packs the legal candidates first
-        logits, _ = net(th.as_tensor(obs["actions"][None, :m], device=device), th.ones((1, m), dtype=th.bool, device=device))
-        return int(logits[0].argmax())
-
-    return play(env, items, choose)
-
-
 def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """Registry entry ``supervised``: greedy play of the supervised network (default: the shipped
     ``supervised{dim}d_10.zip``; ``opts.model`` overrides); reads ``model`` and ``support``."""
-    from sb3_r2.r2zero.solve import load_model
-
-    model = load_model(str(default_model_path(dim)) if opts.model is None else opts.model, dim, trust_pickle=opts.trust_pickle)
+    path = str(default_model_path(dim, "supervised")) if opts.model is None else opts.model
+    model = load_model(path, dim, trust_pickle=opts.trust_pickle)
     pos, size, _ = greedy_packing(model, items, dim, support=opts.support)
     return SolveResult(pos, size)

@@ -1,7 +1,7 @@
 """Signals that stop a command, and what the handlers become once one did.
 
 A command stopped by SIGINT or SIGTERM prints its one line and returns ``128 + signal``. When it runs as the
-``sb3-r2`` process (:func:`sb3_r2.cli.console_main`), that process exits right after, and restoring Python's
+``sb3-r2`` process (:func:`sb3_r2.experiments.cli.console_main`), that process exits right after, and restoring Python's
 default handlers then would let a second Ctrl-C during the interpreter's shutdown (torch and numba take a
 moment) kill it with a traceback and status -2. So there the signals stay ignored; called in-process (tests,
 a notebook), the previous handlers come back as usual.

@@ -42,31 +42,18 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from numbers import Integral, Real
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper
 
+from sb3_r2.common.validation import int_at_least, percentile_or_none
+
 __all__ = ["RankedRewardBuffer", "RankedRewardWrapper", "VecRankedReward", "nearest_rank_index"]
 
 # mixed into seeds taken from env resets, so the coin stream differs from the env's own RNG stream
 _COIN_SALT = 0x5232
-
-
-def _check_percentile(percentile: float | None) -> float | None:
-    if percentile is None:
-        return None
-    if isinstance(percentile, bool) or not isinstance(percentile, Real) or not 0.0 < float(percentile) < 100.0:
-        raise ValueError(f"percentile must be a number with 0 < percentile < 100, or None (Rank-Free), got {percentile!r}")
-    return float(percentile)
-
-
-def _check_buffer_size(buffer_size: int) -> int:
-    if isinstance(buffer_size, bool) or not isinstance(buffer_size, Integral) or buffer_size < 1:
-        raise ValueError(f"buffer_size must be an integer >= 1, got {buffer_size!r}")
-    return int(buffer_size)
 
 
 def _finite(value: SupportsFloat, what: str) -> float:
@@ -108,8 +95,8 @@ class RankedRewardBuffer:
         max_reward: float | None = None,
         seed: int | None = None,
     ) -> None:
-        self._buffer_size = _check_buffer_size(buffer_size)
-        self._percentile = _check_percentile(percentile)
+        self._buffer_size = int_at_least(buffer_size, 1, "buffer_size")
+        self._percentile = percentile_or_none(percentile)
         self._max_reward = None if max_reward is None else _finite(max_reward, "max_reward")
         self._values: deque[float] = deque(maxlen=self._buffer_size)
         self._rng = np.random.default_rng(seed)

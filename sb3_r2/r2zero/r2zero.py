@@ -53,12 +53,17 @@ from sb3_r2.common.serialization import (
     serialized_keys,
     space_to_spec,
 )
+from sb3_r2.common.validation import int_at_least as _int_at_least
+from sb3_r2.r2zero.config import DEFAULTS, R2ZeroConfig
 from sb3_r2.r2zero.game_replay import GameReplay, is_pickle
 from sb3_r2.r2zero.policies import SetPolicy, compatible_observation_space
 
 __all__ = ["GameReplay", "R2Zero"]
 
 SelfR2Zero = TypeVar("SelfR2Zero", bound="R2Zero")
+
+#: the settings of a saved model besides R2ZeroConfig's (BaseAlgorithm's) that loading checks and warm_start keeps
+_BASE_SETTINGS = ("policy_kwargs", "stats_window_size")
 
 
 def _trim(mask: np.ndarray) -> int:
@@ -114,6 +119,10 @@ class R2Zero(BaseAlgorithm):
         ``a_t ~ pi``", i.e. 1); a float or a function of the move index ``t``; ``0`` plays the most visited.
     :param n_parallel_games: games searched in lockstep (their leaves share one network call).
     :param value_loss_coef: weight of the value loss.
+    :param search: the tree search, ``"puct"`` (AlphaZero's PUCT) or ``"gumbel"`` (Gumbel AlphaZero,
+        Danihelka et al. 2022: sequential halving over ``max_considered_actions`` root actions).
+    :param max_considered_actions: ``gumbel``: root actions considered (``m`` of the paper).
+    :param gumbel_scale: ``gumbel``: scale of the Gumbel noise drawn in self-play (0: none).
     :param n_threads: torch CPU threads while :meth:`learn` and :meth:`solve` run (set for the call, the
         previous count restored after). The default 1 makes the network's floating-point sums, and so the
         games and packings of a seed, the same on every machine whatever its core count (and the small
@@ -136,22 +145,25 @@ class R2Zero(BaseAlgorithm):
         policy: str | type[SetPolicy],
         env: GymEnv | str | None,
         *,
-        learning_rate: float | Schedule = 1e-3,
-        episodes_per_iteration: int = 50,
-        reward_buffer_size: int = 250,
-        percentile: float | None = 75.0,
-        max_reward: float | None = 1.0,
-        n_simulations: int = 300,
-        replay_games: int = 500,
-        batch_size: int = 32,
-        gradient_steps: int = 50,
-        c_puct: float = 1.25,
-        dirichlet_alpha: float = 0.3,
-        dirichlet_fraction: float = 0.25,
-        temperature: float | Callable[[int], float] = 1.0,
-        n_parallel_games: int = 50,
-        value_loss_coef: float = 1.0,
-        n_threads: int | None = 1,
+        learning_rate: float | Schedule = DEFAULTS.learning_rate,
+        episodes_per_iteration: int = DEFAULTS.episodes_per_iteration,
+        reward_buffer_size: int = DEFAULTS.reward_buffer_size,
+        percentile: float | None = DEFAULTS.percentile,
+        max_reward: float | None = DEFAULTS.max_reward,
+        n_simulations: int = DEFAULTS.n_simulations,
+        replay_games: int = DEFAULTS.replay_games,
+        batch_size: int = DEFAULTS.batch_size,
+        gradient_steps: int = DEFAULTS.gradient_steps,
+        c_puct: float = DEFAULTS.c_puct,
+        dirichlet_alpha: float = DEFAULTS.dirichlet_alpha,
+        dirichlet_fraction: float = DEFAULTS.dirichlet_fraction,
+        temperature: float | Callable[[int], float] = DEFAULTS.temperature,
+        n_parallel_games: int = DEFAULTS.n_parallel_games,
+        value_loss_coef: float = DEFAULTS.value_loss_coef,
+        search: str = DEFAULTS.search,
+        max_considered_actions: int = DEFAULTS.max_considered_actions,
+        gumbel_scale: float = DEFAULTS.gumbel_scale,
+        n_threads: int | None = DEFAULTS.n_threads,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -174,27 +186,31 @@ class R2Zero(BaseAlgorithm):
         )
         if env is not None and not isinstance(self.action_space, spaces.Discrete):
             raise ValueError(f"R2Zero needs a Discrete action space, got {self.action_space}")
-        self.episodes_per_iteration = _int_at_least(episodes_per_iteration, 1, "episodes_per_iteration")
-        self.reward_buffer_size = _int_at_least(reward_buffer_size, 1, "reward_buffer_size")
-        if percentile is not None and (isinstance(percentile, bool) or not 0 < float(percentile) < 100):
-            raise ValueError(f"percentile must be in (0, 100) or None (Rank-Free), got {percentile!r}")
-        self.percentile = None if percentile is None else float(percentile)
-        self.max_reward = None if max_reward is None else float(max_reward)
-        self.n_simulations = _int_at_least(n_simulations, 1, "n_simulations")
-        self.replay_games = _int_at_least(replay_games, 1, "replay_games")
-        self.batch_size = _int_at_least(batch_size, 1, "batch_size")
-        self.gradient_steps = _int_at_least(gradient_steps, 0, "gradient_steps")
-        self.c_puct = _positive(c_puct, "c_puct")
-        self.dirichlet_alpha = _positive(dirichlet_alpha, "dirichlet_alpha")
-        if not 0 <= float(dirichlet_fraction) <= 1:
-            raise ValueError(f"dirichlet_fraction must be in [0, 1], got {dirichlet_fraction!r}")
-        self.dirichlet_fraction = float(dirichlet_fraction)
-        if not callable(temperature) and not float(temperature) >= 0:
-            raise ValueError(f"temperature must be >= 0 or a function of the move index, got {temperature!r}")
-        self.temperature = temperature
-        self.n_parallel_games = _int_at_least(n_parallel_games, 1, "n_parallel_games")
-        self.value_loss_coef = float(value_loss_coef)
-        self.n_threads = None if n_threads is None else _int_at_least(n_threads, 1, "n_threads")
+        # every hyperparameter is checked (and normalised) by its one check in R2ZeroConfig
+        config = R2ZeroConfig(
+            percentile=percentile,
+            max_reward=max_reward,
+            n_simulations=n_simulations,
+            episodes_per_iteration=episodes_per_iteration,
+            reward_buffer_size=reward_buffer_size,
+            replay_games=replay_games,
+            batch_size=batch_size,
+            gradient_steps=gradient_steps,
+            learning_rate=learning_rate,
+            c_puct=c_puct,
+            dirichlet_alpha=dirichlet_alpha,
+            dirichlet_fraction=dirichlet_fraction,
+            temperature=temperature,
+            n_parallel_games=n_parallel_games,
+            value_loss_coef=value_loss_coef,
+            search=search,
+            max_considered_actions=max_considered_actions,
+            gumbel_scale=gumbel_scale,
+            n_threads=n_threads,
+        )
+        for name, value in config.as_dict().items():
+            if name != "learning_rate":  # BaseAlgorithm holds it (and its schedule)
+                setattr(self, name, value)
         self._reward_buffer_state: dict[str, Any] | None = None
         # random states at the last iteration boundary (JSON-able, saved with the model), see learn()
         self._resume_state: dict[str, Any] | None = None
@@ -331,10 +347,7 @@ class R2Zero(BaseAlgorithm):
     def _check_saved_settings(cls, raw: dict[str, Any], objs: dict[str, Any], overrides: dict[str, Any], src: str) -> None:
         """Run the constructor's checks on the file's settings (SB3's load sets them without any), so that a
         corrupt or crafted value fails here, in one line, and not somewhere in a later search."""
-        import inspect
-
-        names = set(inspect.signature(cls.__init__).parameters)
-        names -= {"self", "policy", "env", "device", "_init_setup_model", "verbose", "tensorboard_log"}  # no side effects
+        names = {*R2ZeroConfig.names(), *_BASE_SETTINGS, "seed"}  # the constructor's arguments without side effects
         settings: dict[str, Any] = {}
         for k in names:
             if k in overrides:
@@ -439,8 +452,6 @@ class R2Zero(BaseAlgorithm):
         :raises ValueError: the env's candidates have other features than the saved model's, or the file
             needs unpickling.
         """
-        import inspect
-
         src = os.fspath(path) if isinstance(path, (str, os.PathLike)) else "<stream>"
         blob, raw, objs = cls._read_safely(path, None, trust_pickle)
         cls._check_saved_settings(raw, objs, kwargs, src)
@@ -459,8 +470,7 @@ class R2Zero(BaseAlgorithm):
         new_f = obs_space["actions"].shape[1] if isinstance(obs_space, spaces.Dict) and "actions" in obs_space.spaces else None
         if new_f != saved_f:
             raise ValueError(f"{src} scores candidates with {saved_f} features, the env's have {new_f}")
-        keep = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env", "device", "_init_setup_model"}
-        settings = {k: data[k] for k in keep if k in data and k not in {"tensorboard_log", "verbose", "seed"}}
+        settings = {k: data[k] for k in (*R2ZeroConfig.names(), *_BASE_SETTINGS) if k in data}
         settings.update(kwargs)
         try:
             model = cls(data["policy_class"], env, device=device, **settings)
@@ -893,19 +903,3 @@ def _json_ready(value: Any) -> Any:
     if isinstance(value, (np.ndarray, np.generic)):
         return value.tolist()
     return value
-
-
-def _int_at_least(value: Any, low: int, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
-
-
-def _positive(value: Any, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
-    if not v > 0:
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
-    return v

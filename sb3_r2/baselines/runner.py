@@ -1,109 +1,71 @@
-"""Command line: ``sb3-r2`` (also ``python -m sb3_r2``).
+"""The solve runner: every instance of a set solved by one method, checked, and kept on the way.
 
-Sub-commands ``generate`` and ``solve`` live here; others (``train``, ``benchmark``, ``demo``) live in
-their own modules, listed in :data:`SUBCOMMANDS` as ``"module"`` names that define
-``add_arguments(parser)`` and ``run(args) -> int``, imported only when needed.
+:func:`solve_instances` runs a method of :mod:`sb3_r2.baselines` on each instance (in this process or in a pool
+of worker processes) and checks every packing; :func:`solve_to_file` writes the solutions file and appends each
+solution to a partial file first (:func:`partial_path`), from which an interrupted run resumes. ``sb3-r2 solve``,
+``benchmark`` and ``demo`` run on it.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import hashlib
-import importlib
 import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, replace
 from typing import Any
 
 import numpy as np
 
-from sb3_r2.baselines import METHODS, MissingDependencyError, SolveOptions, get_method, score
-from sb3_r2.common.argtypes import finite_non_negative_float, positive_int
+from sb3_r2.baselines import SolveOptions, get_method
 from sb3_r2.common.files import check_input_file, check_writable
-from sb3_r2.common.interrupts import STOP_SIGNALS, mark_command_process, restore_handlers
-from sb3_r2.envs.generator import generate
+from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
 from sb3_r2.envs.geometry import check_packing, packing_reward
 from sb3_r2.envs.instances import (
-    MAX_ITEM_SIDE,
     InstanceFileError,
     InstanceSet,
     Solution,
     append_solution,
-    load_instances,
     open_appended_solutions,
-    save_instances,
     save_solutions,
 )
 
 __all__ = [
     "MODEL_METHODS",
-    "console_main",
-    "main",
     "model_path",
     "model_sha256",
     "partial_path",
+    "recording_interrupts",
     "solve_instances",
     "solve_to_file",
+    "stop_if_interrupted",
 ]
 
-SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "train": ("sb3_r2.r2zero.cli", "train an R2Zero model (Algorithm 1)"),
-    "benchmark": ("sb3_r2.benchmark", "run every method on test sets and write tables and figures"),
-    "ablation": ("sb3_r2.ablation", "the threshold ablation of sec. 5.1 (fig. 2-3) on 2D with 10 items"),
-    "demo": ("sb3_r2.demo", "train and compare on a small 10-item instance set (the README's first command)"),
+#: the methods that read ``--model``, and the keyword arguments of
+#: :func:`~sb3_r2.r2zero.inference.default_model_path` that give their default model for a dimension
+MODEL_METHODS: dict[str, dict[str, str]] = {
+    "r2": {},
+    "r2-net": {},
+    "r2-cpsat": {},
+    "supervised": {"kind": "supervised"},
 }
 
-
-#: the methods that read ``--model``, and the function giving their default model's path for a dimension
-MODEL_METHODS: dict[str, str] = {
-    "r2": "sb3_r2.r2zero.solve:default_model_path",
-    "r2-net": "sb3_r2.r2zero.solve:default_model_path",
-    "r2-cpsat": "sb3_r2.r2zero.solve:default_model_path",
-    "supervised": "sb3_r2.baselines.supervised:default_model_path",
-}
-
-
-class CliError(Exception):
-    """An error reported as one line on stderr, exit status 2."""
-
-
-def _is_interrupt(e: BaseException) -> bool:
-    """Whether ``e`` is a Ctrl-C, or an error raised because of one: a KeyboardInterrupt raised while numba's
-    dispatcher runs a compiled function comes out as ``SystemError: CPUDispatcher(...) returned a result with an
-    exception set``, the KeyboardInterrupt as its cause."""
-    seen: set[int] = set()
-    todo: list[BaseException] = [e]
-    while todo:
-        x = todo.pop()
-        if id(x) in seen:
-            continue
-        seen.add(id(x))
-        if isinstance(x, KeyboardInterrupt):
-            return True
-        todo += [c for c in (x.__cause__, x.__context__) if c is not None]
-    return False
-
-
-#: the signals ``solve`` stops on, keeping what it has solved: Ctrl-C, and ``kill``'s default (a batch system's)
-
-
-#: the signals received in the innermost :func:`_recording_interrupts` block (``None`` outside one)
+#: the signals received in the innermost :func:`recording_interrupts` block (``None`` outside one)
 _received: list[int] | None = None
 
 
 @contextlib.contextmanager
-def _recording_interrupts() -> Iterator[list[int]]:
+def recording_interrupts() -> Iterator[list[int]]:
     """Within the block, Ctrl-C and SIGTERM raise KeyboardInterrupt (so a long instance stops at once; SIGTERM would
     otherwise kill the process without a word) and are also recorded in the yielded list, so that whatever exception
     one turns into on its way out is known to be it, and which signal it was. The previous handlers are restored
     after the block.
 
     A KeyboardInterrupt raised inside a ctypes callback (llvmlite's, while numba compiles) cannot propagate: Python
-    prints it as "Exception ignored" and goes on. That print is suppressed here, and :func:`_stop_if_interrupted`
+    prints it as "Exception ignored" and goes on. That print is suppressed here, and :func:`stop_if_interrupted`
     (called after each solved instance) raises it again."""
     global _received
     got: list[int] = []
@@ -133,50 +95,10 @@ def _recording_interrupts() -> Iterator[list[int]]:
         _received, sys.unraisablehook = outer, previous_hook
 
 
-def _stop_if_interrupted() -> None:
-    """Raise the KeyboardInterrupt of a signal :func:`_recording_interrupts` recorded but that was swallowed."""
+def stop_if_interrupted() -> None:
+    """Raise the KeyboardInterrupt of a signal :func:`recording_interrupts` recorded but that was swallowed."""
     if _received:
         raise KeyboardInterrupt
-
-
-def add_solve_options(p: argparse.ArgumentParser) -> None:
-    """Flags of :class:`~sb3_r2.baselines.SolveOptions` (shared by ``solve`` and ``benchmark``)."""
-    p.add_argument(
-        "--time-limit", type=finite_non_negative_float, default=None, help="seconds per instance (solvers, portfolios)"
-    )
-    p.add_argument("--workers", type=positive_int, default=None, help="CPU workers for CP-SAT (default: all cores)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    p.add_argument("--simulations", type=positive_int, default=300, help="MCTS simulations per move (default: 300)")
-    p.add_argument("--model", default=None, help="R2Zero model file (default: the shipped model for the env)")
-    p.add_argument("--starts", type=positive_int, default=1, help="starts of multi-start heuristics (default: 1)")
-    p.add_argument("--beam", type=positive_int, default=1, help="beam width of the ep heuristic (default: 1)")
-    p.add_argument("--no-support", dest="support", action="store_false", help="drop the centre-of-gravity constraint")
-    p.add_argument(
-        "--trust-pickle",
-        action="store_true",
-        help="let a --model file that needs unpickling load (unpickling can run code: only for files you trust)",
-    )
-    p.add_argument(
-        "--jobs",
-        type=positive_int,
-        default=1,
-        help="processes solving instances side by side (default: 1; keep it times --workers within the cores, "
-        "as benchmark does for CP-SAT)",
-    )
-
-
-def options_from_args(args: argparse.Namespace) -> SolveOptions:
-    return SolveOptions(
-        time_limit=args.time_limit,
-        workers=args.workers,
-        seed=args.seed,
-        simulations=args.simulations,
-        model=args.model,
-        starts=args.starts,
-        beam=args.beam,
-        support=args.support,
-        trust_pickle=args.trust_pickle,
-    )
 
 
 def _solve_one(method: str, dim: int, opts: SolveOptions, iid: str, items: np.ndarray) -> Solution:
@@ -320,8 +242,10 @@ def model_path(method: str, dim: int, opts: SolveOptions) -> str | os.PathLike |
         return None
     if opts.model is not None:
         return opts.model
-    module, func = MODEL_METHODS[method].split(":")
-    return getattr(importlib.import_module(module), func)(dim)
+    # imported here, not at the top: sb3_r2.r2zero loads torch, which a worker solving with ep or lego never needs
+    from sb3_r2.r2zero.inference import default_model_path
+
+    return default_model_path(dim, **MODEL_METHODS[method])
 
 
 def model_sha256(method: str, dim: int, opts: SolveOptions) -> str | None:
@@ -401,7 +325,7 @@ def solve_to_file(
         nonlocal appending
         appending = True  # before the write: a file that an interrupted append may have reached is kept
         append_solution(part, s)
-        _stop_if_interrupted()
+        stop_if_interrupted()
 
     try:
         if todo:
@@ -417,152 +341,3 @@ def solve_to_file(
         raise
     os.remove(part)
     return sols, kept
-
-
-def _cmd_generate(args: argparse.Namespace) -> int:
-    if args.side > MAX_ITEM_SIDE:
-        raise CliError(f"--side must be at most {MAX_ITEM_SIDE} (the largest item side of an instances file), got {args.side}")
-    if not 1 <= args.n_items <= args.side**args.dim:
-        raise CliError(f"--n-items must be in [1, side**dim = {args.side**args.dim}], got {args.n_items}")
-    check_writable(args.out)
-    rng = np.random.default_rng(args.seed)
-    items = [generate(args.dim, args.n_items, args.side, rng) for _ in range(args.count)]
-    save_instances(
-        args.out, InstanceSet(args.dim, items, [f"{args.dim}d-{args.n_items}-s{args.seed}-{k}" for k in range(args.count)])
-    )
-    print(f"wrote {args.count} instances to {args.out}")
-    return 0
-
-
-def _same_file(a: str, b: str) -> bool:
-    """Whether ``a`` and ``b`` name one file: the same path once symlinks are resolved, or (both existing) one
-    file under two names, e.g. a hard link."""
-    if os.path.realpath(a) == os.path.realpath(b):
-        return True
-    try:
-        return os.path.samefile(a, b)
-    except OSError:  # b does not exist yet
-        return False
-
-
-def _refuse_overwriting(inputs: list[tuple[str, str | os.PathLike]], out: str) -> None:
-    """Refuse an ``--out`` (or its partial file) that is one of the ``(what, path)`` files ``solve`` reads.
-
-    :raises CliError: naming the input and which output it is.
-    """
-    part = partial_path(out)
-    for what_in, path in inputs:
-        for target, what_out in ((out, "--out"), (part, f"the partial file of --out ({part})")):
-            if out and _same_file(os.fspath(path), target):
-                name = os.fspath(path)
-                raise CliError(f"{what_in} {name} is {what_out}, which solving would overwrite: choose another --out")
-
-
-def _cmd_solve(args: argparse.Namespace) -> int:
-    part = partial_path(args.out)
-    # any --model, even one the method does not read: a path given as a model is not a solutions file
-    _refuse_overwriting([("--instances", args.instances)] + ([("--model", args.model)] if args.model else []), args.out)
-    instances = load_instances(args.instances)
-    opts = options_from_args(args)
-    if args.model is None:
-        try:
-            default = model_path(args.method, instances.dim, opts)
-        except FileNotFoundError:  # not installed: reported when the model is read
-            default = None
-        if default is not None:
-            _refuse_overwriting([(f"the default model of {args.method}", default)], args.out)
-    with _recording_interrupts() as interrupted:
-        try:
-            progress = not args.quiet and len(instances) > 1
-            sols, kept = solve_to_file(args.out, instances, args.method, opts, progress=progress, jobs=args.jobs)
-        except BaseException as e:
-            if not (interrupted or _is_interrupt(e)):
-                raise
-            for sig in STOP_SIGNALS:  # a second Ctrl-C does not cut the message short (the handlers are restored after)
-                signal.signal(sig, signal.SIG_IGN)
-            if os.path.exists(part):
-                line = f"solved instances are kept in {part}, the same command resumes"
-            else:  # solve_to_file removed a partial file holding no solution
-                line = "no instance was solved, nothing was written"
-            print(f"sb3-r2 solve: interrupted; {line}", file=sys.stderr)
-            return 128 + (interrupted[0] if interrupted else signal.SIGINT)
-    rewards = np.array([score(s) for s in sols])
-    secs = np.array([s.seconds for s in sols])
-    print(
-        f"{args.method}: mean reward {rewards.mean():.4f} (± {rewards.std():.4f}), "
-        f"optimal {np.mean(rewards >= 1 - 1e-9):.0%}, {secs.mean():.3f} s per instance"
-        f"{f' ({kept} kept from an earlier run)' if kept else ''}; wrote {args.out}"
-    )
-    return 0
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="sb3-r2", description="Ranked Reward (R2) for bin packing: generate instances, solve them, train, benchmark."
-    )
-    from sb3_r2 import __version__
-
-    parser.add_argument("--version", action="version", version=f"sb3-r2 {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
-
-    g = sub.add_parser(
-        "generate", help="generate instances (appendix A)", description="Generate an instances file (appendix A)."
-    )
-    g.add_argument("--dim", type=int, choices=(2, 3), required=True)
-    g.add_argument("--n-items", type=positive_int, required=True)
-    g.add_argument("--side", type=positive_int, default=10, help="side of the square/cube cut into items (default: 10)")
-    g.add_argument("--count", type=positive_int, default=100, help="number of instances (default: 100)")
-    g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--out", required=True, help="instances file to write")
-    g.set_defaults(func=_cmd_generate)
-
-    s = sub.add_parser("solve", help="solve an instances file", description="Solve every instance of a file with one method.")
-    s.add_argument("--method", required=True, choices=sorted(METHODS))
-    s.add_argument("--instances", required=True, help="instances file")
-    s.add_argument("--out", required=True, help="solutions file to write")
-    s.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_solve_options(s)
-    s.set_defaults(func=_cmd_solve)
-
-    for name, (module, help_text) in SUBCOMMANDS.items():
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as e:
-            if e.name and (e.name == module or module.startswith(e.name + ".")):
-                continue  # that part of the package is not built yet
-            raise
-        p = sub.add_parser(name, help=help_text, description=(mod.__doc__ or help_text).strip().splitlines()[0])
-        mod.add_arguments(p)
-        p.set_defaults(func=mod.run)
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    try:
-        # the sub-commands' modules load torch and SB3 here (about a second): Ctrl-C then is the same one line
-        parser = build_parser()
-    except KeyboardInterrupt:
-        print("sb3-r2: interrupted", file=sys.stderr)
-        return 130
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except (InstanceFileError, MissingDependencyError, CliError, FileNotFoundError, ValueError) as e:
-        print(f"sb3-r2 {args.command}: error: {e}", file=sys.stderr)
-        return 2
-    except BaseException as e:
-        if not _is_interrupt(e):
-            raise
-        print(f"sb3-r2 {args.command}: interrupted", file=sys.stderr)
-        return 130
-
-
-def console_main() -> int:
-    """The ``sb3-r2`` command (and ``python -m sb3_r2``): :func:`main` in a process that exits when it returns."""
-    mark_command_process()
-    return main()
-
-
-if __name__ == "__main__":  # pragma: no cover
-    os.environ.setdefault("PYTHONUNBUFFERED", "1")
-    raise SystemExit(console_main())

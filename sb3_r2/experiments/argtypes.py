@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 __all__ = [
+    "ARG_TYPES",
     "finite_non_negative_float",
     "non_negative_float",
     "non_negative_int",
@@ -61,3 +62,14 @@ def percentile_or_none(text: str) -> float | None:
     if not 0 < v < 100:
         raise argparse.ArgumentTypeError(f"must be in (0, 100) or 'none', got {text}")
     return v
+
+
+#: the parsers by name, for flags generated from :class:`~sb3_r2.r2zero.config.R2ZeroConfig` (its fields' ``type``)
+ARG_TYPES = {
+    "float": float,
+    "non_negative_float": non_negative_float,
+    "non_negative_int": non_negative_int,
+    "optional_float": optional_float,
+    "percentile_or_none": percentile_or_none,
+    "positive_int": positive_int,
+}

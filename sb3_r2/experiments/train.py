@@ -17,18 +17,21 @@ checkpoint. Every output path (``--tensorboard-log`` too) is checked before trai
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import os
 import signal
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from sb3_r2.common.argtypes import non_negative_float, non_negative_int, optional_float, percentile_or_none, positive_int
 from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
 from sb3_r2.common.files import atomic_path, check_writable, check_writable_folder
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
+from sb3_r2.experiments.argtypes import ARG_TYPES, non_negative_float, non_negative_int, positive_int
+from sb3_r2.r2zero.config import config_fields
 
 __all__ = ["add_arguments", "run"]
 
@@ -41,29 +44,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     e.add_argument("--side", type=positive_int, default=10, help="side of the square/cube cut into items (default: 10)")
     a = p.add_argument_group("R2Zero (paper defaults, sec. 5)")
     a.add_argument("--total-timesteps", type=positive_int, required=True, help="moves to play in total")
-    a.add_argument(
-        "--percentile", type=percentile_or_none, default=75.0, help="ranking percentile alpha, or 'none' (default: 75)"
-    )
-    a.add_argument("--max-reward", type=optional_float, default=1.0, help="return that always ranks +1, or 'none' (1)")
-    a.add_argument("--simulations", type=positive_int, default=300, help="MCTS simulations per move (default: 300)")
-    a.add_argument("--episodes-per-iteration", type=positive_int, default=50, help="games per iteration (default: 50)")
-    a.add_argument("--reward-buffer-size", type=positive_int, default=250, help="ranked-reward buffer size (default: 250)")
-    a.add_argument("--replay-games", type=positive_int, default=500, help="games kept in the replay D (default: 500)")
-    a.add_argument("--batch-size", type=positive_int, default=32, help="mini-batch size (default: 32)")
-    a.add_argument("--gradient-steps", type=non_negative_int, default=50, help="Adam steps per iteration (default: 50)")
-    a.add_argument("--learning-rate", type=float, default=1e-3, help="Adam learning rate (default: 1e-3)")
-    a.add_argument("--c-puct", type=float, default=1.25, help="PUCT exploration constant (default: 1.25)")
-    a.add_argument("--dirichlet-alpha", type=float, default=0.3, help="root Dirichlet noise concentration (default: 0.3)")
-    a.add_argument("--dirichlet-fraction", type=float, default=0.25, help="root noise weight, 0 = off (default: 0.25)")
-    a.add_argument("--temperature", type=float, default=1.0, help="move sampling temperature, 0 = greedy (default: 1)")
-    a.add_argument("--n-parallel-games", type=positive_int, default=50, help="games searched in lockstep (default: 50)")
-    a.add_argument("--value-loss-coef", type=float, default=1.0, help="weight of the value loss (default: 1)")
+    add_config_arguments(a, exclude=("n_threads",))
     a.add_argument("--embed-dim", type=positive_int, default=128, help="candidate embedding width (default: 128)")
     a.add_argument("--n-layers", type=positive_int, default=2, help="layers of the candidate MLP (default: 2)")
     a.add_argument("--head-dim", type=positive_int, default=128, help="hidden width of the heads (default: 128)")
     a.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     a.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda (default: auto)")
-    a.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads (default: 1; small batches)")
+    add_config_arguments(a, include=("n_threads",))
     o = p.add_argument_group("output and resuming")
     o.add_argument("--save", required=True, help="model file to write (.zip; written when training ends or is stopped)")
     o.add_argument(
@@ -102,6 +89,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     o.add_argument("--wandb-project", default="sb3-r2", help="wandb project (default: sb3-r2)")
     o.add_argument("--progress-bar", action="store_true", help="show a progress bar")
     o.add_argument("--verbose", type=int, default=1, help="0 quiet, 1 logs (default: 1)")
+
+
+def _flag(f: dataclasses.Field) -> str:
+    return f.metadata.get("flag", "--" + f.name.replace("_", "-"))
+
+
+def add_config_arguments(
+    group: argparse._ActionsContainer, *, include: Sequence[str] | None = None, exclude: Sequence[str] = ()
+) -> None:
+    """One flag per :class:`~sb3_r2.r2zero.config.R2ZeroConfig` field (``include``, default all, less ``exclude``),
+    in the fields' order, with the field's default, help and parser (:data:`~sb3_r2.experiments.argtypes.ARG_TYPES`)."""
+    for f in config_fields():
+        if (include is not None and f.name not in include) or f.name in exclude:
+            continue
+        kwargs: dict[str, Any] = {"default": f.default, "help": f.metadata["help"]}
+        if "choices" in f.metadata:
+            kwargs["choices"] = f.metadata["choices"]
+        else:
+            kwargs["type"] = ARG_TYPES[f.metadata["type"]]
+        group.add_argument(_flag(f), **kwargs)
+
+
+def config_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The :class:`~sb3_r2.r2zero.config.R2ZeroConfig` values of parsed flags, by field name."""
+    return {f.name: getattr(args, _flag(f)[2:].replace("-", "_")) for f in config_fields()}
 
 
 class _StopOnSignal:
@@ -284,22 +296,7 @@ def run(args: argparse.Namespace) -> int:
         )
         model = build(
             env,
-            learning_rate=args.learning_rate,
-            episodes_per_iteration=args.episodes_per_iteration,
-            reward_buffer_size=args.reward_buffer_size,
-            percentile=args.percentile,
-            max_reward=args.max_reward,
-            n_simulations=args.simulations,
-            replay_games=args.replay_games,
-            batch_size=args.batch_size,
-            gradient_steps=args.gradient_steps,
-            c_puct=args.c_puct,
-            dirichlet_alpha=args.dirichlet_alpha,
-            dirichlet_fraction=args.dirichlet_fraction,
-            temperature=args.temperature,
-            n_parallel_games=args.n_parallel_games,
-            value_loss_coef=args.value_loss_coef,
-            n_threads=args.threads,
+            **config_from_args(args),
             policy_kwargs={"embed_dim": args.embed_dim, "n_layers": args.n_layers, "head_dim": args.head_dim},
             tensorboard_log=tb,
             verbose=args.verbose,

@@ -1,4 +1,4 @@
-"""Replaying a known packing through the environment's legal actions."""
+"""A known packing (e.g. the generator's optimal one) turned into the environment's legal actions, and played."""
 
 from __future__ import annotations
 

@@ -11,13 +11,13 @@ import pytest
 import torch as th
 
 from sb3_r2 import R2Zero
-from sb3_r2.cli import main
+from sb3_r2.baselines import search_methods as solve
 from sb3_r2.common.callbacks import StopTrainingOnTimeBudget
 from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
 from sb3_r2.envs import load_solutions
 from sb3_r2.envs.geometry import bin_cost
-from sb3_r2.r2zero import solve
-from sb3_r2.r2zero.sizes import read_record, train_for_size
+from sb3_r2.experiments.budgeted_training import read_record, train_for_size
+from sb3_r2.experiments.cli import main
 
 th.set_num_threads(1)
 
@@ -214,7 +214,7 @@ def test_cli_train_init_model_and_time_budget(tiny_model, tmp_path, capsys):
 def test_benchmark_trains_a_model_per_size(tiny_model, tmp_path, monkeypatch, capsys):
     init, _ = tiny_model
     # the shipped 3D model is the warm start by default; a tiny one keeps this test fast
-    monkeypatch.setattr("sb3_r2.r2zero.solve.default_model_path", lambda dim: init)
+    monkeypatch.setattr("sb3_r2.r2zero.inference.default_model_path", lambda dim: init)
     out = tmp_path / "bench"
     argv = ["benchmark", "--out", str(out), "--dims", "3", "--sizes", "4", "--count", "2", "--methods", "lego", "r2", "r2-net"]
     argv += ["r2-cpsat", "--simulations", "2", "--train-budget", "1", "--train-clock", "wall", "--no-figures"]
@@ -246,13 +246,13 @@ def test_benchmark_trains_a_model_per_size(tiny_model, tmp_path, monkeypatch, ca
     (out / "models" / "3d_4.zip").unlink()
     (out / "solutions" / "3d_4_r2.json").unlink()
     (out / "models" / "3d_4.json").unlink()
-    monkeypatch.setattr("sb3_r2.benchmark.cell_model", lambda *a, **k: str(tmp_path / "missing.zip"))
+    monkeypatch.setattr("sb3_r2.experiments.benchmark.cell_model", lambda *a, **k: str(tmp_path / "missing.zip"))
     assert main(argv) == 2
 
 
 def test_benchmark_with_a_corrupt_training_record_is_one_line_naming_it(tiny_model, tmp_path, monkeypatch, capsys):
     init, _ = tiny_model
-    monkeypatch.setattr("sb3_r2.r2zero.solve.default_model_path", lambda dim: init)
+    monkeypatch.setattr("sb3_r2.r2zero.inference.default_model_path", lambda dim: init)
     out = tmp_path / "bench"
     (out / "models").mkdir(parents=True)
     (out / "models" / "3d_4.json").write_text("")

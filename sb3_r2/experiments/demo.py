@@ -36,10 +36,10 @@ def run(args: argparse.Namespace) -> int:
     import torch as th
 
     from sb3_r2.baselines import SolveOptions, score
-    from sb3_r2.cli import solve_instances
+    from sb3_r2.baselines.runner import solve_instances
     from sb3_r2.envs import InstanceSet, generate, save_instances, save_solutions
     from sb3_r2.r2zero import R2Zero
-    from sb3_r2.r2zero.solve import default_model_path
+    from sb3_r2.r2zero.inference import default_model_path
 
     th.set_num_threads(1)  # small batches: one thread is fastest on a small, shared CPU
     os.makedirs(args.out, exist_ok=True)

@@ -133,8 +133,8 @@ def train_for_size(
     import torch as th
 
     import sb3_r2  # noqa: F401  (registers the envs)
+    from sb3_r2.r2zero.inference import default_model_path
     from sb3_r2.r2zero.r2zero import R2Zero
-    from sb3_r2.r2zero.solve import default_model_path
 
     target = Path(target)
     meta = _meta_path(target)

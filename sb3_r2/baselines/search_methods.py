@@ -6,67 +6,24 @@
   simulation, values = raw MDP return (no network, no ranking).
 
 ``--model PATH`` selects the network; by default the shipped model for the instance's dimension,
-``sb3_r2/models/binpack{dim}d_10.zip``, found with :mod:`importlib.resources`.
+``sb3_r2/models/binpack{dim}d_10.zip`` (:func:`sb3_r2.r2zero.inference.default_model_path`).
 """
 
 from __future__ import annotations
 
-import functools
-import importlib.resources
-from pathlib import Path
-
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions, SolveResult
-from sb3_r2.common.files import check_input_file
 from sb3_r2.common.mcts import BatchedMCTS, random_rollout_evaluator
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.envs.binpack import BinPackEnv
+from sb3_r2.r2zero.inference import greedy_packing, load_model
+from sb3_r2.r2zero.r2zero import run_search_games
 
-__all__ = ["PLAIN_MCTS_C_PUCT", "default_model_path", "load_model", "solve_mcts", "solve_r2", "solve_r2_net"]
+__all__ = ["PLAIN_MCTS_C_PUCT", "solve_mcts", "solve_r2", "solve_r2_net"]
 
 #: PUCT constant of the plain MCTS baseline (its values are raw rewards in (0, 1], not ±1).
 PLAIN_MCTS_C_PUCT = 0.5
-
-
-def default_model_path(dim: int) -> Path:
-    """Path of the shipped model for ``dim``.
-
-    :raises FileNotFoundError: when it is not installed.
-    """
-    ref = importlib.resources.files("sb3_r2") / "models" / f"binpack{dim}d_10.zip"
-    path = Path(str(ref))
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"no shipped R2Zero model for {dim}D ({path} is missing); pass --model PATH "
-            "or train one with examples/train_default_models.py"
-        )
-    return path
-
-
-@functools.lru_cache(maxsize=4)
-def _load(path: str, mtime_ns: int, trust_pickle: bool):  # the mtime is part of the key: a model re-saved in place is re-read
-    from sb3_r2.r2zero.r2zero import R2Zero
-
-    return R2Zero.load(path, device="cpu", trust_pickle=trust_pickle)
-
-
-def load_model(model: str | None, dim: int, *, trust_pickle: bool = False):
-    """The R2Zero model at ``model`` (default: the shipped one for ``dim``), cached per process and file version.
-
-    Nothing in the file is unpickled (:meth:`R2Zero.load <sb3_r2.r2zero.R2Zero.load>`) unless ``trust_pickle``.
-
-    :raises FileNotFoundError: missing file.
-    :raises ValueError: a folder or another file that is not a regular file, not a saved model, a file that needs
-        unpickling, or a model for another dimension.
-    """
-    path = default_model_path(dim) if model is None else Path(model)
-    check_input_file(path, "model")
-    m = _load(str(path.resolve()), path.stat().st_mtime_ns, bool(trust_pickle))
-    f = m.observation_space["actions"].shape[1]
-    if f != 3 * dim + 4:
-        raise ValueError(f"model {path} is for {(f - 4) // 3}D instances, not {dim}D")
-    return m
 
 
 def solve_r2(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
@@ -81,8 +38,6 @@ def solve_r2(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
 def solve_r2_net(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """The network alone: masked argmax of the policy at every move, over the env's default candidate set
     for the instance size (the model's own ``K`` may be smaller: a 10-item model on 50 items)."""
-    from sb3_r2.baselines.supervised import greedy_packing
-
     model = load_model(opts.model, dim, trust_pickle=opts.trust_pickle)
     with torch_threads(1):  # tiny batches: extra threads only contend, and one makes the sums the same anywhere
         pos, size, _ = greedy_packing(model, items, dim, support=opts.support)
@@ -91,8 +46,6 @@ def solve_r2_net(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult
 
 def solve_mcts(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """Plain MCTS (appendix B): ``opts.simulations`` per move, uniform priors, one random roll-out each."""
-    from sb3_r2.r2zero.r2zero import run_search_games
-
     env = BinPackEnv.sized_for(dim, len(items), support=opts.support)
     env.reset(options={"items": items})
     rng = np.random.default_rng(opts.seed)

@@ -44,6 +44,7 @@ from dataclasses import replace
 import numpy as np
 
 from sb3_r2.baselines import METHODS, SolveOptions, score
+from sb3_r2.baselines.runner import solve_to_file
 from sb3_r2.common.files import write_json_atomic
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.instances import (
@@ -52,6 +53,8 @@ from sb3_r2.envs.instances import (
     load_solutions,
     save_instances,
 )
+from sb3_r2.experiments.argtypes import non_negative_float, positive_int
+from sb3_r2.experiments.cli import add_solve_options, options_from_args
 
 __all__ = ["add_arguments", "collect_rows", "run", "run_benchmark", "write_head_to_head"]
 
@@ -132,15 +135,14 @@ def run_benchmark(
     (:func:`collect_rows`: also those of earlier invocations).
 
     :param train_budget: seconds of ``train_clock`` to train an R2Zero model for each size other than the
-        shipped models' (warm-started from them, :func:`sb3_r2.r2zero.sizes.train_for_size`), used by
+        shipped models' (warm-started from them, :func:`sb3_r2.experiments.budgeted_training.train_for_size`), used by
         ``r2``, ``r2-net`` and ``r2-cpsat`` on that size's cells; 0 reuses the shipped model at every size.
         Ignored when ``opts.model`` names a model. Models and their records go to ``out/models/``.
     :param train_clock: ``"cpu"`` or ``"wall"``.
     :param train_simulations: simulations per self-play move while training.
-    :param jobs: processes solving a cell's instances side by side (:func:`sb3_r2.cli.solve_instances`);
+    :param jobs: processes solving a cell's instances side by side (:func:`sb3_r2.baselines.runner.solve_instances`);
         CP-SAT's cells use fewer when ``jobs`` times its workers would exceed the cores (:func:`cell_jobs`).
     """
-    from sb3_r2.cli import solve_to_file
 
     for dim in dims:
         for n in sizes:
@@ -227,7 +229,7 @@ def cell_model(
 
     :param trust_pickle: let a warm-start model or checkpoint that needs unpickling load (``--trust-pickle``).
     """
-    from sb3_r2.r2zero.sizes import train_for_size
+    from sb3_r2.experiments.budgeted_training import train_for_size
 
     path = os.path.join(out, "models", f"{dim}d_{n}.zip")
     t0 = time.perf_counter()
@@ -256,7 +258,7 @@ def cell_model(
 
 def write_training_table(out: str) -> str:
     """``out/training.md``: one line per model trained by :func:`cell_model` (empty string when none)."""
-    from sb3_r2.r2zero.sizes import read_record
+    from sb3_r2.experiments.budgeted_training import read_record
 
     folder = os.path.join(out, "models")
     names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
@@ -386,9 +388,6 @@ def _packing_pictures(out: str, dim: int, n: int, methods: list[str]):
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from sb3_r2.cli import add_solve_options
-    from sb3_r2.common.argtypes import non_negative_float, positive_int
-
     p.add_argument("--out", default="benchmark-results", help="output folder (default: benchmark-results)")
     p.add_argument("--quick", action="store_true", help="small version: 5 instances of 2D/3D-10, 32 simulations, 2 s limits")
     p.add_argument("--dims", type=int, nargs="+", choices=(2, 3), default=FULL["dims"])
@@ -398,7 +397,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--side", type=int, default=10, help="side of the square/cube cut into items (default: 10; the paper's tables use 30)"
     )
     p.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=sorted(METHODS), metavar="METHOD")
-    add_solve_options(p)
+    # --time-limit takes seconds or "match-r2" here
+    add_solve_options(
+        p,
+        time_limit_type=str,
+        time_limit_help='seconds per instance for time-limited methods, or "match-r2" (default): R2\'s mean time',
+    )
     # multi-start and beam for ep/ep-cpsat: the setting that reaches the strong figures in docs/results.md
     p.set_defaults(time_limit="match-r2", starts=16, beam=16)
     p.add_argument("--no-figures", action="store_true")
@@ -412,16 +416,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     t.add_argument("--train-clock", choices=("cpu", "wall"), default="cpu", help="what --train-budget counts (default: cpu)")
     t.add_argument("--train-simulations", type=positive_int, default=32, help="simulations per self-play move (default: 32)")
-    # --time-limit accepts seconds or "match-r2" here
-    for action in p._actions:
-        if action.dest == "time_limit":
-            action.type = str
-            action.help = 'seconds per instance for time-limited methods, or "match-r2" (default): R2\'s mean time'
 
 
 def run(args: argparse.Namespace) -> int:
-    from sb3_r2.cli import options_from_args
-
     if args.quick:
         # --quick shrinks only what the user left at its default
         for k, v in QUICK.items():

@@ -1,0 +1,154 @@
+"""R2Zero's hyperparameters in one place: their defaults, what they mean and the one check of each.
+
+:class:`R2ZeroConfig` is what :class:`~sb3_r2.r2zero.R2Zero` validates its arguments with, what a saved model's
+settings are checked against on loading, and what ``sb3-r2 train`` generates its flags from (each field's
+``metadata``: ``help``, and ``flag`` where the flag is not the field's name). The defaults are the R2 paper's
+(Laterre et al. 2018, sec. 5) where it gives them, AlphaZero's search constants otherwise, and Gumbel
+AlphaZero's (Danihelka et al. 2022) for ``search="gumbel"``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from numbers import Real
+from typing import Any
+
+from sb3_r2.common.validation import int_at_least, percentile_or_none, positive_number
+
+__all__ = ["DEFAULTS", "SEARCH_KINDS", "R2ZeroConfig", "check_setting", "config_fields"]
+
+#: the tree searches of :func:`sb3_r2.common.mcts.make_search`
+SEARCH_KINDS = ("puct", "gumbel")
+
+
+def _at_least(low: int) -> Callable[[Any, str], int]:
+    return lambda value, name: int_at_least(value, low, name)
+
+
+def _optional_float(value: Any, name: str) -> float | None:
+    return None if value is None else _real(value, name)
+
+
+def _real(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    return float(value)
+
+
+def _fraction(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, Real) or not 0 <= float(value) <= 1:
+        raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+    return float(value)
+
+
+def _non_negative(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, Real) or not float(value) >= 0:
+        raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+    return float(value)
+
+
+def _temperature(value: Any, name: str) -> float | Callable[[int], float]:
+    if callable(value):
+        return value
+    if isinstance(value, bool) or not isinstance(value, Real) or not float(value) >= 0:
+        raise ValueError(f"{name} must be >= 0 or a function of the move index, got {value!r}")
+    return value
+
+
+def _learning_rate(value: Any, name: str) -> Any:
+    if not callable(value) and (isinstance(value, bool) or not isinstance(value, Real)):
+        raise ValueError(f"{name} must be a number or a schedule of the remaining progress, got {value!r}")
+    return value
+
+
+def _optional_threads(value: Any, name: str) -> int | None:
+    return None if value is None else int_at_least(value, 1, name)
+
+
+def _search(value: Any, name: str) -> str:
+    if value not in SEARCH_KINDS:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, SEARCH_KINDS))}, got {value!r}")
+    return str(value)
+
+
+def _setting(default: Any, check: Callable[[Any, str], Any], help: str, **cli: Any) -> Any:
+    """A field with its default, its check ``check(value, name) -> value`` and the ``sb3-r2 train`` flag's help
+    (``cli``: ``flag`` when it is not the field's name, ``type``, the name of the parser of its text, or ``choices``)."""
+    return field(default=default, metadata={"check": check, "help": help, **cli})
+
+
+@dataclass
+class R2ZeroConfig:
+    """The hyperparameters of :class:`~sb3_r2.r2zero.R2Zero` (see its docstring for each), checked on construction.
+
+    Building one validates every field (one line naming the first bad one, :class:`ValueError`) and normalises
+    the values (integers to ``int``, numbers to ``float``).
+    """
+
+    percentile: float | None = _setting(
+        75.0, percentile_or_none, "ranking percentile alpha, or 'none' (default: 75)", type="percentile_or_none"
+    )
+    max_reward: float | None = _setting(
+        1.0, _optional_float, "return that always ranks +1, or 'none' (1)", type="optional_float"
+    )
+    n_simulations: int = _setting(
+        300, _at_least(1), "MCTS simulations per move (default: 300)", type="positive_int", flag="--simulations"
+    )
+    episodes_per_iteration: int = _setting(50, _at_least(1), "games per iteration (default: 50)", type="positive_int")
+    reward_buffer_size: int = _setting(250, _at_least(1), "ranked-reward buffer size (default: 250)", type="positive_int")
+    replay_games: int = _setting(500, _at_least(1), "games kept in the replay D (default: 500)", type="positive_int")
+    batch_size: int = _setting(32, _at_least(1), "mini-batch size (default: 32)", type="positive_int")
+    gradient_steps: int = _setting(50, _at_least(0), "Adam steps per iteration (default: 50)", type="non_negative_int")
+    learning_rate: Any = _setting(1e-3, _learning_rate, "Adam learning rate (default: 1e-3)", type="float")
+    c_puct: float = _setting(1.25, positive_number, "PUCT exploration constant (default: 1.25)", type="float")
+    dirichlet_alpha: float = _setting(0.3, positive_number, "root Dirichlet noise concentration (default: 0.3)", type="float")
+    dirichlet_fraction: float = _setting(0.25, _fraction, "root noise weight, 0 = off (default: 0.25)", type="float")
+    temperature: Any = _setting(1.0, _temperature, "move sampling temperature, 0 = greedy (default: 1)", type="float")
+    n_parallel_games: int = _setting(50, _at_least(1), "games searched in lockstep (default: 50)", type="positive_int")
+    value_loss_coef: float = _setting(1.0, _real, "weight of the value loss (default: 1)", type="float")
+    search: str = _setting(
+        "puct", _search, "tree search: puct (AlphaZero) or gumbel (Gumbel AlphaZero) (default: puct)", choices=SEARCH_KINDS
+    )
+    max_considered_actions: int = _setting(
+        16, _at_least(1), "gumbel: root actions sequential halving considers (default: 16)", type="positive_int"
+    )
+    gumbel_scale: float = _setting(
+        1.0, _non_negative, "gumbel: scale of the self-play Gumbel noise (default: 1)", type="non_negative_float"
+    )
+    n_threads: int | None = _setting(
+        1, _optional_threads, "torch CPU threads (default: 1; small batches)", type="positive_int", flag="--threads"
+    )
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            setattr(self, f.name, f.metadata["check"](getattr(self, f.name), f.name))
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The field names, in order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self.names()}
+
+
+def config_fields() -> tuple[dataclasses.Field, ...]:
+    """The fields of :class:`R2ZeroConfig` (for generating command-line flags)."""
+    return dataclasses.fields(R2ZeroConfig)
+
+
+def check_setting(name: str, value: Any) -> Any:
+    """The one check of the hyperparameter ``name`` applied to ``value`` (normalised).
+
+    :raises ValueError: a bad value, or no such hyperparameter.
+    """
+    fields = {f.name: f for f in config_fields()}
+    if name not in fields:
+        raise ValueError(f"unknown R2Zero setting {name!r}")
+    return fields[name].metadata["check"](value, name)
+
+
+#: the defaults
+DEFAULTS = R2ZeroConfig()

@@ -1,0 +1,96 @@
+"""Using a trained network: the shipped model files, cached loading, and greedy play of the policy.
+
+:func:`default_model_path` finds the models shipped in ``sb3_r2/models/`` (``binpack{dim}d_10.zip`` trained by
+R2Zero, ``supervised{dim}d_10.zip`` by the supervised baseline of appendix B) with :mod:`importlib.resources`;
+:func:`load_model` reads a model once per process and file version; :func:`greedy_packing` plays the
+network's masked argmax at every move (appendix C's "network without MCTS").
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.resources
+from pathlib import Path
+
+import numpy as np
+import torch as th
+
+from sb3_r2.common.episodes import play
+from sb3_r2.common.files import check_input_file
+from sb3_r2.envs.binpack import BinPackEnv
+from sb3_r2.r2zero.r2zero import R2Zero
+
+__all__ = ["MODEL_KINDS", "default_model_path", "greedy_packing", "load_model"]
+
+#: kind of shipped model -> (file name prefix, how it is described, the script that trains it)
+MODEL_KINDS: dict[str, tuple[str, str, str]] = {
+    "r2": ("binpack", "R2Zero", "examples/train_default_models.py"),
+    "supervised": ("supervised", "supervised", "examples/train_supervised.py"),
+}
+
+
+def default_model_path(dim: int, kind: str = "r2") -> Path:
+    """Path of the shipped model ``sb3_r2/models/{prefix}{dim}d_10.zip`` of ``kind`` (:data:`MODEL_KINDS`).
+
+    :param dim: 2 or 3.
+    :param kind: ``"r2"`` (R2Zero, for ``r2``, ``r2-net``, ``r2-cpsat``) or ``"supervised"``.
+    :raises FileNotFoundError: when it is not installed.
+    :raises ValueError: an unknown ``kind``.
+    """
+    if kind not in MODEL_KINDS:
+        raise ValueError(f"unknown model kind {kind!r}; choose from {', '.join(MODEL_KINDS)}")
+    prefix, what, script = MODEL_KINDS[kind]
+    path = Path(str(importlib.resources.files("sb3_r2") / "models" / f"{prefix}{dim}d_10.zip"))
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"no shipped {what} model for {dim}D ({path} is missing); pass --model PATH or train one with {script}"
+        )
+    return path
+
+
+@functools.lru_cache(maxsize=4)
+def _load(path: str, mtime_ns: int, trust_pickle: bool) -> R2Zero:
+    # the mtime is part of the key: a model re-saved in place is re-read
+    return R2Zero.load(path, device="cpu", trust_pickle=trust_pickle)
+
+
+def load_model(model: str | None, dim: int, *, trust_pickle: bool = False) -> R2Zero:
+    """The R2Zero model at ``model`` (default: the shipped one for ``dim``), cached per process and file version.
+
+    Nothing in the file is unpickled (:meth:`R2Zero.load <sb3_r2.r2zero.R2Zero.load>`) unless ``trust_pickle``.
+
+    :raises FileNotFoundError: missing file.
+    :raises ValueError: a folder or another file that is not a regular file, not a saved model, a file that needs
+        unpickling, or a model for another dimension.
+    """
+    path = default_model_path(dim) if model is None else Path(model)
+    check_input_file(path, "model")
+    m = _load(str(path.resolve()), path.stat().st_mtime_ns, bool(trust_pickle))
+    f = m.observation_space["actions"].shape[1]
+    if f != 3 * dim + 4:
+        raise ValueError(f"model {path} is for {(f - 4) // 3}D instances, not {dim}D")
+    return m
+
+
+@th.no_grad()
+def greedy_packing(model, items: np.ndarray, dim: int, *, support: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
+    """Play the network's masked argmax at every move.
+
+    The network reads any number of candidates, so the env keeps its own default candidate cap for
+    ``len(items)`` (not the model's ``K``).
+
+    :return: ``(positions, sizes, reward)``.
+    """
+    items = np.asarray(items)
+    env = BinPackEnv.sized_for(dim, len(items), support=support)
+    net = model.policy.net
+
+    device = next(net.parameters()).device
+
+    @th.no_grad()
+    def choose(obs: dict[str, np.ndarray]) -> int:
+        m = int(obs["action_mask"].sum())  # the env packs the legal candidates first
+        logits, _ = net(th.as_tensor(obs["actions"][None, :m], device=device), th.ones((1, m), dtype=th.bool, device=device))
+        return int(logits[0].argmax())
+
+    return play(env, items, choose)
