@@ -1,0 +1,107 @@
+"""The package layout of issue #20: the library (``r2zero``, ``common``, ``baselines``, ``envs``) stands alone, the
+applications (``experiments``) stand on it, no module imports another in a circle, and files stay readable."""
+
+from __future__ import annotations
+
+import ast
+import pkgutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import sb3_r2
+import sb3_r2.envs
+
+ROOT = Path(sb3_r2.__file__).parent
+LIBRARY = ("sb3_r2.r2zero", "sb3_r2.common", "sb3_r2.baselines")
+ENVS = Path(sb3_r2.envs.__file__).parent
+#: files allowed over the size limit: the CP-SAT model is one long formulation; the others hold the game loops
+#: and the search that issue #13 (game driver, search engine) rewrites, and the env kernels its speed work changes
+LONG_FILES = {"baselines/cpsat.py", "r2zero/r2zero.py", "common/mcts.py", "envs/binpack.py", "envs/geometry.py"}
+MAX_LINES = 500
+
+
+def _modules(package: str) -> list[str]:
+    pkg = __import__(package, fromlist=["_"])
+    return [package, *(m.name for m in pkgutil.walk_packages(pkg.__path__, prefix=package + "."))]
+
+
+def _library_modules() -> list[str]:
+    return [m for p in LIBRARY for m in _modules(p)]
+
+
+def _imports(path: Path) -> set[str]:
+    """Every module named by an import statement of ``path`` (at any depth, so function-local ones too)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+            names.update(f"{node.module}.{a.name}" for a in node.names)
+    return names
+
+
+@pytest.mark.parametrize("package", LIBRARY)
+def test_the_library_never_imports_the_applications(package):
+    folder = ROOT / package.split(".")[1]
+    offenders = {
+        str(path.relative_to(ROOT)): sorted(n for n in _imports(path) if n.startswith("sb3_r2.experiments"))
+        for path in folder.rglob("*.py")
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+def test_the_algorithm_does_not_import_the_method_registry():
+    """``sb3_r2.r2zero`` is below ``sb3_r2.baselines``: the registry's adapters import the algorithm, not the reverse."""
+    offenders = {
+        str(path.relative_to(ROOT)): sorted(n for n in _imports(path) if n.startswith("sb3_r2.baselines"))
+        for path in (ROOT / "r2zero").rglob("*.py")
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+def test_importing_the_library_loads_no_application():
+    code = (
+        "import sys, sb3_r2.r2zero, sb3_r2.baselines, sb3_r2.common\n"
+        "print(sorted(m for m in sys.modules if m.startswith('sb3_r2.experiments')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_every_library_module_imports_alone():
+    """Each module imported first, with no other module of the package loaded (the envs and torch stay, for
+    speed): an import circle fails here (a partially initialised module) when a module of it comes first."""
+    optional = {"sb3_r2.baselines.cpsat"}  # needs ortools (sb3-r2[solvers])
+    modules = [m for m in _library_modules() if m not in optional or _installed("ortools")]
+    code = (
+        "import importlib, sys, traceback\n"
+        "import sb3_r2.envs, torch\n"
+        "for m in sys.argv[1:]:\n"
+        "    for k in [k for k in sys.modules if k.startswith('sb3_r2') and not k.startswith('sb3_r2.envs')]:\n"
+        "        del sys.modules[k]\n"
+        "    try:\n"
+        "        importlib.import_module(m)\n"
+        "    except Exception as e:\n"
+        "        print(m, type(e).__name__, e)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code, *modules], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == ""
+    assert len(modules) > 20
+
+
+def _installed(name: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(name) is not None
+
+
+def test_no_file_over_the_size_limit():
+    files = {str(p.relative_to(ROOT)): p for p in ROOT.rglob("*.py")}
+    files.update({f"envs/{p.relative_to(ENVS)}": p for p in ENVS.rglob("*.py")})
+    sizes = {k: len(p.read_text(encoding="utf-8").splitlines()) for k, p in files.items()}
+    assert {k: n for k, n in sizes.items() if n > MAX_LINES and k not in LONG_FILES} == {}
