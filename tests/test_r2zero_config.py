@@ -39,7 +39,8 @@ def test_train_flags_are_generated_from_the_config():
         ("temperature", -1, "temperature must be >= 0"),
         ("search", "beam", "search must be one of 'puct', 'gumbel'"),
         ("max_considered_actions", 0, "max_considered_actions must be an integer >= 1"),
-        ("gumbel_scale", -0.5, "gumbel_scale must be a number >= 0"),
+        ("gumbel_scale", -0.5, "gumbel_scale must be a finite number >= 0"),
+        ("gumbel_scale", float("inf"), "gumbel_scale must be a finite number >= 0"),
         ("n_threads", 0, "n_threads must be an integer >= 1"),
     ],
 )

@@ -66,6 +66,7 @@ def percentile_or_none(text: str) -> float | None:
 
 #: the parsers by name, for flags generated from :class:`~sb3_r2.r2zero.config.R2ZeroConfig` (its fields' ``type``)
 ARG_TYPES = {
+    "finite_non_negative_float": finite_non_negative_float,
     "float": float,
     "non_negative_float": non_negative_float,
     "non_negative_int": non_negative_int,

@@ -104,6 +104,8 @@ def add_config_arguments(
         if (include is not None and f.name not in include) or f.name in exclude:
             continue
         kwargs: dict[str, Any] = {"default": f.default, "help": f.metadata["help"]}
+        if "metavar" in f.metadata:
+            kwargs["metavar"] = f.metadata["metavar"]
         if "choices" in f.metadata:
             kwargs["choices"] = f.metadata["choices"]
         else:

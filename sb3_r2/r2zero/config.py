@@ -10,6 +10,7 @@ AlphaZero's (Danihelka et al. 2022) for ``search="gumbel"``.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from numbers import Real
@@ -43,9 +44,9 @@ def _fraction(value: Any, name: str) -> float:
     return float(value)
 
 
-def _non_negative(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, Real) or not float(value) >= 0:
-        raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+def _finite_non_negative(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, Real) or not 0 <= float(value) < math.inf:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     return float(value)
 
 
@@ -75,7 +76,8 @@ def _search(value: Any, name: str) -> str:
 
 def _setting(default: Any, check: Callable[[Any, str], Any], help: str, **cli: Any) -> Any:
     """A field with its default, its check ``check(value, name) -> value`` and the ``sb3-r2 train`` flag's help
-    (``cli``: ``flag`` when it is not the field's name, ``type``, the name of the parser of its text, or ``choices``)."""
+    (``cli``: ``flag`` when it is not the field's name, ``type``, the name of the parser of its text, or ``choices``;
+    ``metavar``)."""
     return field(default=default, metadata={"check": check, "help": help, **cli})
 
 
@@ -107,16 +109,14 @@ class R2ZeroConfig:
     dirichlet_fraction: float = _setting(0.25, _fraction, "root noise weight, 0 = off (default: 0.25)", type="float")
     temperature: Any = _setting(1.0, _temperature, "move sampling temperature, 0 = greedy (default: 1)", type="float")
     n_parallel_games: int = _setting(50, _at_least(1), "games searched in lockstep (default: 50)", type="positive_int")
-    value_loss_coef: float = _setting(1.0, _real, "weight of the value loss (default: 1)", type="float")
-    search: str = _setting(
-        "puct", _search, "tree search: puct (AlphaZero) or gumbel (Gumbel AlphaZero) (default: puct)", choices=SEARCH_KINDS
-    )
+    search: str = _setting("puct", _search, "tree search: puct, or gumbel (Gumbel AlphaZero)", choices=SEARCH_KINDS)
     max_considered_actions: int = _setting(
-        16, _at_least(1), "gumbel: root actions sequential halving considers (default: 16)", type="positive_int"
+        16, _at_least(1), "root actions Gumbel samples and halves (default: 16)", type="positive_int", metavar="N"
     )
     gumbel_scale: float = _setting(
-        1.0, _non_negative, "gumbel: scale of the self-play Gumbel noise (default: 1)", type="non_negative_float"
+        1.0, _finite_non_negative, "scale of Gumbel's self-play draws, 0 = none (default: 1)", type="finite_non_negative_float"
     )
+    value_loss_coef: float = _setting(1.0, _real, "weight of the value loss (default: 1)", type="float")
     n_threads: int | None = _setting(
         1, _optional_threads, "torch CPU threads (default: 1; small batches)", type="positive_int", flag="--threads"
     )
