@@ -12,8 +12,10 @@ import pytest
 import torch as th
 
 import sb3_r2
-from sb3_r2 import R2Zero, cli
-from sb3_r2.baselines import GUMBEL_DEFAULT_SIMULATIONS, SolveOptions
+from sb3_r2 import R2Zero
+from sb3_r2.baselines import GUMBEL_DEFAULT_SIMULATIONS, SolveOptions, runner
+from sb3_r2.envs.instances import load_instances
+from sb3_r2.experiments import cli
 
 th.set_num_threads(1)
 
@@ -209,15 +211,15 @@ def test_solve_options_from_the_flags(flags, expected):
 def test_the_header_of_a_puct_run_is_unchanged(tmp_path, instances_file, monkeypatch):
     """Unset search options stay out of the partial file's header: a run resumes across the upgrade."""
     seen = []
-    real = cli.open_appended_solutions
+    real = runner.open_appended_solutions
 
     def spy(part, dim, run):
         seen.append(run)
         return real(part, dim, run)
 
-    monkeypatch.setattr(cli, "open_appended_solutions", spy)
-    cli.solve_to_file(tmp_path / "a.json", cli.load_instances(instances_file), "lego", SolveOptions())
-    cli.solve_to_file(tmp_path / "b.json", cli.load_instances(instances_file), "lego", SolveOptions(search="gumbel"))
+    monkeypatch.setattr(runner, "open_appended_solutions", spy)
+    runner.solve_to_file(tmp_path / "a.json", load_instances(instances_file), "lego", SolveOptions())
+    runner.solve_to_file(tmp_path / "b.json", load_instances(instances_file), "lego", SolveOptions(search="gumbel"))
     assert "search" not in seen[0]["options"] and "max_considered_actions" not in seen[0]["options"]
     assert seen[1]["options"]["search"] == "gumbel"
 
