@@ -285,6 +285,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error(str(e))
     if args.count < 1:
         p.error("--count must be >= 1")
+    for path in models.values():
+        if not path.is_file():
+            p.error(f"model file {path} not found")
 
     import sb3_r2  # noqa: F401  (registers the envs)
     from sb3_r2.r2zero.solve import default_model_path
