@@ -215,6 +215,7 @@ def plot(rows_by_dim: dict[int, list[dict[str, Any]]], path: Path) -> str:
         return "figure skipped: matplotlib is not installed (pip install 'sb3-r2[plot]')"
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FormatStrFormatter, LogLocator
 
     dims = sorted(d for d, rows in rows_by_dim.items() if rows)
     if not dims:
@@ -231,6 +232,9 @@ def plot(rows_by_dim: dict[int, list[dict[str, Any]]], path: Path) -> str:
             for xi, yi, r in zip(x, y, rs):
                 ax.annotate(str(r["simulations"]), (xi, yi), textcoords="offset points", xytext=(4, -10), fontsize=8)
         ax.set_xscale("log")
+        ax.xaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))  # labelled 1-2-5 ticks: the default's overlap
+        ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+        ax.xaxis.set_minor_formatter(FormatStrFormatter("%g"))
         ax.set_xlabel("seconds per instance (one tree, one thread)")
         ax.set_ylabel("mean reward")
         ax.set_title(f"{dim}D-10, shipped model")

@@ -48,22 +48,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from search_inference import REPO, Arm, markdown_table, missing_api_line, parse_arms, write_csv, write_text  # noqa: E402
 
 DEFAULT_ARMS = ["puct:32", "gumbel:8", "gumbel:16"]
-#: what a run's record must match for the run to be resumed or reused
-RUN_KEYS = (
-    "dim",
-    "n_items",
-    "side",
-    "search",
-    "simulations",
-    "max_considered_actions",
-    "gumbel_scale",
-    "seed",
-    "budget_s",
-    "games_per_iteration",
-    "parallel_games",
-    "percentile",
-    "snapshot_every",
-)
 SUMMARY_COLUMNS = ["arm", "seed", "iterations", "games", "cpu_min", "wall_min", "r2_net", "r2_net_std", "r2", "r2_std"]
 
 
@@ -354,21 +338,8 @@ def one_run(args: argparse.Namespace, arm: Arm, seed: int) -> int:
 
 def _child_argv(args: argparse.Namespace, arm: Arm, seed: int) -> list[str]:
     argv = [sys.executable, str(Path(__file__).resolve()), "--arm", str(arm), "--seed", str(seed)]
-    for flag in (
-        "out_dir",
-        "dim",
-        "n_items",
-        "side",
-        "budget_min",
-        "games_per_iteration",
-        "parallel_games",
-        "max_considered_actions",
-        "gumbel_scale",
-        "snapshot_every",
-        "test_count",
-        "test_seed",
-        "eval_arm",
-    ):
+    flags = "out_dir dim n_items side budget_min games_per_iteration parallel_games max_considered_actions gumbel_scale"
+    for flag in [*flags.split(), "snapshot_every", "test_count", "test_seed", "eval_arm"]:
         argv += [f"--{flag.replace('_', '-')}", str(getattr(args, flag))]
     return argv
 
@@ -412,35 +383,10 @@ def summarise(args: argparse.Namespace, arms: list[Arm]) -> int:
     body = []
     for arm in arms:
         mine = [row for row in rows if row["arm"] == arm.label]
-        body += [
-            [
-                row["arm"],
-                row["seed"],
-                row["iterations"],
-                row["games"],
-                f"{row['cpu_min']:.1f}",
-                f"{row['r2_net']:.4f}",
-                f"{row['r2']:.4f}",
-            ]
-            for row in mine
-        ]
+        body += [_cells(row, row["arm"], row["seed"]) for row in mine]
         if mine:
-            means[arm.label] = {
-                k: float(np.mean([row[k] for row in mine])) for k in ("iterations", "games", "cpu_min", "r2_net", "r2")
-            }
-            mu = means[arm.label]
-            seeds = len(mine)
-            body.append(
-                [
-                    f"**{arm.label}**",
-                    f"mean of {seeds}",
-                    f"{mu['iterations']:.1f}",
-                    f"{mu['games']:.0f}",
-                    f"{mu['cpu_min']:.1f}",
-                    f"**{mu['r2_net']:.4f}**",
-                    f"**{mu['r2']:.4f}**",
-                ]
-            )
+            means[arm.label] = {k: float(np.mean([row[k] for row in mine])) for k in ("iterations", "games", *MEAN_KEYS)}
+            body.append(_cells(means[arm.label], f"**{arm.label}**", f"mean of {len(mine)}", bold=True))
     train_h = sum(r["record"]["spent_s"] for r in runs) / 3600
     eval_h = sum(r["eval"]["cpu_s"] for r in runs) / 3600
     header = ["arm", "seed", "iterations", "games", "CPU min", "final r2-net", f"final r2 ({args.eval_arm})"]
@@ -456,6 +402,16 @@ def summarise(args: argparse.Namespace, arms: list[Arm]) -> int:
     print(text)
     print(plot_curves(runs, args.fig_dir / "search_training.png", args.budget_min))
     return 0
+
+
+MEAN_KEYS = ("cpu_min", "r2_net", "r2")
+
+
+def _cells(row: dict[str, Any], arm: str, seed: Any, *, bold: bool = False) -> list[Any]:
+    b = "**" if bold else ""
+    its = f"{row['iterations']:.1f}" if bold else row["iterations"]
+    rewards = [f"{b}{row[k]:.4f}{b}" for k in ("r2_net", "r2")]
+    return [arm, seed, its, f"{row['games']:.0f}", f"{row['cpu_min']:.1f}", *rewards]
 
 
 def target_check(means: dict[str, dict[str, float]]) -> str:
@@ -498,7 +454,7 @@ def plot_curves(runs: list[dict[str, Any]], path: Path, budget_min: float) -> st
         )
     ax.set_xlabel("training CPU minutes")
     ax.set_ylabel("r2-net test reward (network alone)")
-    ax.set_xlim(0, budget_min * 1.02)
+    ax.set_xlim(0, max(budget_min, *(s["cpu_s"] / 60 for r in runs for s in r["record"]["snapshots"])) * 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
