@@ -62,15 +62,17 @@ def test_inference_target_check(gumbel, verdict):
 
 
 def test_search_inference_writes_rows_tables_and_resumes(tmp_path, capsys, monkeypatch):
-    argv = ["--dims", "2", "--count", "2", "--arms", "puct:2,4", "--out-dir", str(tmp_path), "--fig-dir", str(tmp_path)]
+    second = "gumbel" if HAS_GUMBEL_SOLVE else "puct"
+    arms = ["puct:2", f"{second}:4"]
+    argv = ["--dims", "2", "--count", "2", "--arms", *arms, "--out-dir", str(tmp_path), "--fig-dir", str(tmp_path)]
     assert inference.main(argv) == 0
     csv_path = tmp_path / "search_inference.csv"
     rows = list(csv.DictReader(csv_path.open()))
     got = [(r["dim"], r["search"], r["simulations"], r["count"]) for r in rows]
-    assert got == [("2", "puct", "2", "2"), ("2", "puct", "4", "2")]
+    assert got == [("2", "puct", "2", "2"), ("2", second, "4", "2")]
     assert all(0 < float(r["mean_reward"]) <= 1 and float(r["seconds_per_instance"]) > 0 for r in rows)
     table = (tmp_path / "search_inference_2d.md").read_text()
-    assert table.count("\n| puct |") == 2
+    assert table.count("\n| puct |") + table.count("\n| gumbel (m=16) |") == 2
     pytest.importorskip("matplotlib")
     assert (tmp_path / "search_inference.png").stat().st_size > 0
     before = csv_path.read_bytes()
