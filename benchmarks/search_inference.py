@@ -3,7 +3,7 @@
 On ``--count`` generated instances per dimension (the appendix-A generator, side 10, drawn exactly as
 ``sb3-r2 generate --dim D --n-items 10 --count N --seed S`` draws them), every arm solves one instance at a
 time with one tree and one torch thread, through the library's ``r2`` method (the path ``sb3-r2 solve
---method r2`` takes: :func:`sb3_r2.cli.solve_instances`, every packing checked). Per arm: mean reward, its
+--method r2`` takes: :func:`sb3_r2.baselines.runner.solve_instances`, every packing checked). Per arm: mean reward, its
 std, the share of optimal packings (reward 1), wall seconds and process CPU seconds per instance.
 
 The full measurement (the tables and the figure of docs/search.md)::
@@ -165,7 +165,7 @@ def _sha256(path: Path) -> str:
 
 def run_arm(instances: Any, arm: Arm, opts: Any) -> dict[str, float]:
     """Solve every instance with ``arm``, one at a time (one tree, one torch thread)."""
-    from sb3_r2.cli import solve_instances
+    from sb3_r2.baselines.runner import solve_instances
 
     solve_instances(type(instances)(instances.dim, instances.items[:1]), "r2", opts)  # untimed: load, compile
     c0 = time.process_time()
@@ -294,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"model file {path} not found")
 
     import sb3_r2  # noqa: F401  (registers the envs)
-    from sb3_r2.r2zero.solve import default_model_path
+    from sb3_r2.r2zero.inference import default_model_path
 
     csv_path = args.out_dir / "search_inference.csv"
     rows = read_rows(csv_path)

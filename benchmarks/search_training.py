@@ -278,10 +278,10 @@ def evaluate_run(folder: Path, record: dict[str, Any], settings: dict[str, Any],
     from search_inference import make_instances
 
     from sb3_r2.baselines import SolveOptions
-    from sb3_r2.cli import solve_instances
+    from sb3_r2.baselines.runner import solve_instances
     from sb3_r2.common.files import write_json_atomic
     from sb3_r2.common.random_state import torch_threads
-    from sb3_r2.r2zero.solve import load_model
+    from sb3_r2.r2zero.inference import load_model
 
     path = folder / "eval.json"
     done = read_json(path)
