@@ -86,7 +86,8 @@ def test_tree_invariants_and_reuse():
         states.append(env.get_state())
     s = plain_search(env, 3)
     s.set_roots([0, 1, 2], states)
-    counts = s.search([0, 1, 2], 40)
+    out = s.search([0, 1, 2], 40)
+    counts = out.visit_counts
     assert counts.shape == (3, env.action_space.n)
     assert np.all(counts.sum(axis=1) == 40)  # root visit = 1 (its own evaluation) + 40 simulations
     for b in range(3):

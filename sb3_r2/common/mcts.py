@@ -1,218 +1,99 @@
-"""PUCT Monte Carlo tree search over ``B`` trees in lockstep (R2 paper sec. 4, Algorithm 1; appendix B).
+"""Monte Carlo tree search over ``B`` trees in lockstep, shaped like DeepMind's mctx: PUCT (R2 paper sec. 4,
+Algorithm 1; appendix B) or Gumbel AlphaZero (Danihelka et al., ICLR 2022), chosen by :func:`make_search`.
 
 One *simulation wave* descends every tree once (vectorised over the ``B`` trees with numpy), expands
 one leaf per tree with the simulator, evaluates all new leaves with **one** call of the leaf evaluator
-(one network forward pass for the whole batch, as in DeepMind's mctx) and backs the values up. With one
-tree (solving a single instance) the same wave runs on ``(K,)`` rows in plain Python, which builds the
-same tree bit for bit with far less numpy overhead per simulation.
+(one network forward pass for the whole batch, as in mctx) and backs the values up. With one tree
+(solving a single instance) the descent runs on ``(1, K)`` row views with far less numpy overhead per
+simulation; both paths call the same selection functions, so they build the same tree bit for bit.
+
+Selection is a parameter (:class:`~sb3_r2.common.selection.Selection`): a root-prior transform, a root and
+an interior selection function over :class:`~sb3_r2.common.selection.NodeStats` rows, and the summary of a
+finished search (:class:`SearchOutput`). :func:`~sb3_r2.common.selection.puct` and
+:func:`~sb3_r2.common.gumbel.gumbel` build the two we ship.
 
 Storage is array based, like mctx: node ``i`` of tree ``b`` has ``visits[b, i]``, ``value_sum[b, i]``,
-``terminal[b, i]``, ``returns[b, i]`` (the MDP return accumulated from the start of the game) and, per
-action ``a`` of ``K``, ``prior[b, i, a]`` (``-1`` where ``a`` is illegal) and ``children[b, i, a]``
-(``-1`` until expanded). An expanded node counts its own evaluation as one visit, so
+``raw_value[b, i]`` (its evaluation), ``terminal[b, i]``, ``returns[b, i]`` (the MDP return accumulated from
+the start of the game) and, per action ``a`` of ``K``, ``prior[b, i, a]`` (``-1`` where ``a`` is illegal) and
+``children[b, i, a]`` (``-1`` until expanded). An expanded node counts its own evaluation as one visit, so
 ``visits = 1 + sum(children visits)``. Env states (opaque, immutable snapshots of the search protocol,
 :mod:`sb3_r2.common.protocol`) are kept in one Python list per tree.
 
-Selection uses PUCT, ``argmax_a Q(s, a) + c_puct P(s, a) sqrt(N(s)) / (1 + N(s, a))``; an unvisited
-action's ``Q`` is the parent's mean value, and a terminal child's ``Q`` is its terminal value against the
-*current* target (recomputed on every visit, never cached). The search assumes deterministic transitions;
+An unvisited action's ``Q`` is the parent's mean value (PUCT; Gumbel completes it with mctx's mixed value),
+and a terminal child's ``Q`` is its terminal value against the *current* target (the terminal-value function,
+recomputed on every visit, never cached). The search assumes deterministic transitions;
 :meth:`BatchedMCTS.reroot` keeps the chosen child's sub-tree for the next move (tree reuse).
-
-Leaf evaluators (:data:`LeafEvaluator`) return priors and values for a batch of new non-terminal leaves:
-the network (R2Zero) or uniform priors with one random roll-out per leaf (the paper's plain MCTS,
-:func:`random_rollout_evaluator`).
 """
 
 from __future__ import annotations
 
-import copy
 import time
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
-from gymnasium import spaces
 
-from sb3_r2.common.protocol import is_searchable
+from sb3_r2.common.gumbel import completed_q, gumbel
+from sb3_r2.common.protocol import SearchableEnv
+from sb3_r2.common.ranked_reward import ranked_values
+from sb3_r2.common.selection import NodeStats, RootData, Selection, puct, visit_policy
+from sb3_r2.common.simulators import (
+    DeepCopySimulator,
+    LeafEvaluator,
+    TerminalValue,
+    as_simulator,
+    random_rollout_evaluator,
+    stepped_playout,
+)
 
 __all__ = [
+    "SEARCH_KINDS",
     "BatchedMCTS",
     "DeepCopySimulator",
     "LeafEvaluator",
+    "SearchOutput",
     "TerminalValue",
     "as_simulator",
+    "make_search",
     "random_rollout_evaluator",
     "ranked_values",
     "stepped_playout",
     "visit_policy",
 ]
 
-#: ``(obs, states, returns (n,), masks (n, K) bool) -> (priors (n, K), values (n,))`` for ``n`` new leaves.
-LeafEvaluator = Callable[[list[Any], list[Any], np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
-#: ``returns (...,) -> values (...,)``: the value of terminal states with these MDP returns.
-TerminalValue = Callable[[np.ndarray], np.ndarray]
+SEARCH_KINDS = ("puct", "gumbel")
 
 
-def ranked_values(returns: np.ndarray, *, threshold: float, max_reward: float | None = None, tie: float = 0.0) -> np.ndarray:
-    """Eq. 2 of the paper over an array, for use inside search.
+class SearchOutput(NamedTuple):
+    """What :meth:`BatchedMCTS.search` returns, one row per searched tree (``K`` = ``n_actions``)."""
 
-    :param returns: raw MDP returns, any shape.
-    :param threshold: ``r_alpha``; NaN means Rank-Free and returns ``returns`` unchanged (as float64).
-    :param max_reward: returns ``>=`` this are ``+1`` (eq. 2's ``r = 1``); ``None``: no such rule.
-    :param tie: value of a return equal to the threshold. Training targets draw a fair coin there;
-        inside search we use its expectation, ``0``, so that the search is deterministic and consumes no
-        randomness.
-    :return: float64 array of the same shape, in ``{-1, tie, +1}``.
-    """
-    r = np.asarray(returns, dtype=np.float64)
-    if np.isnan(threshold):
-        return r.copy()
-    z = np.where(r > threshold, 1.0, np.where(r < threshold, -1.0, tie))
-    if max_reward is not None:
-        z = np.where(r >= max_reward, 1.0, z)
-    return z
-
-
-def visit_policy(counts: np.ndarray, temperature: float = 1.0) -> np.ndarray:
-    """MCTS-improved policy ``pi(a|s) ∝ N(s, a)^(1/temperature)`` (Algorithm 1).
-
-    :param counts: root visit counts, shape ``(B, K)``.
-    :param temperature: ``0`` gives a one-hot on the most visited action (lowest index on ties).
-    :return: ``(B, K)`` float64 rows summing to 1.
-    """
-    counts = np.asarray(counts, dtype=np.float64)
-    if temperature == 0:
-        out = np.zeros_like(counts)
-        out[np.arange(len(counts)), counts.argmax(axis=1)] = 1.0
-        return out
-    top = counts.max(axis=1, keepdims=True)
-    w = (counts / np.where(top > 0, top, 1.0)) ** (1.0 / temperature) if temperature != 1 else counts.copy()
-    total = w.sum(axis=1, keepdims=True)
-    return w / np.where(total > 0, total, 1.0)
-
-
-class DeepCopySimulator:
-    """Search-protocol adapter for a small gymnasium env without ``get_state``/``set_state``.
-
-    States are deep copies of ``(env, last observation)``; fine for small envs, slow for big ones.
-
-    :param env: a gymnasium env with a ``Discrete`` action space (``action_masks()`` is used if present).
-    """
-
-    def __init__(self, env: Any) -> None:
-        if not isinstance(env.action_space, spaces.Discrete):
-            raise TypeError(f"tree search needs a Discrete action space, got {env.action_space}")
-        self.env = env
-        self.action_space = env.action_space
-        self.observation_space = env.observation_space
-        self._obs: Any = None
-
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        obs, info = self.env.reset(**kwargs)
-        self._obs = obs
-        return obs, info
-
-    def get_state(self) -> Any:
-        return copy.deepcopy((self.env, self._obs))
-
-    def set_state(self, state: Any) -> None:
-        self.env, self._obs = copy.deepcopy(state)
-
-    def step(self, action: int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        self._obs = obs
-        return obs, float(reward), bool(terminated), bool(truncated), info
-
-    def observe(self) -> Any:
-        return self._obs
-
-    def action_masks(self) -> np.ndarray:
-        fn = getattr(self.env, "action_masks", None) or getattr(getattr(self.env, "unwrapped", None), "action_masks", None)
-        if fn is None:
-            return np.ones(self.action_space.n, dtype=bool)
-        return np.asarray(fn(), dtype=bool)
-
-
-def as_simulator(env: Any) -> Any:
-    """The object tree search steps: the unwrapped env if it is searchable, else a :class:`DeepCopySimulator`.
-
-    :param env: a gymnasium env (wrapped or not).
-    :raises TypeError: if the action space is not ``Discrete``.
-    """
-    if isinstance(env, DeepCopySimulator):
-        return env
-    base = getattr(env, "unwrapped", env)
-    if not isinstance(base.action_space, spaces.Discrete):
-        raise TypeError(f"tree search needs a Discrete action space, got {base.action_space}")
-    if is_searchable(base):
-        return base
-    return DeepCopySimulator(env)
-
-
-def stepped_playout(simulator: Any, state: Any, rng: np.random.Generator, ret: float = 0.0) -> float:
-    """Uniformly random legal moves from ``state`` to the end, through ``simulator.step``.
-
-    :param simulator: the search simulator (see :func:`as_simulator`); left at the final state.
-    :param state: where the roll-out starts.
-    :param rng: one ``rng.integers(n_legal)`` draw per move.
-    :param ret: the return so far; the rewards of the roll-out are added to it in order.
-    :return: ``ret`` plus the roll-out's rewards.
-    """
-    simulator.set_state(state)
-    done = False
-    while not done:
-        legal = np.flatnonzero(simulator.action_masks())
-        _, r, term, trunc, _ = simulator.step(int(legal[rng.integers(len(legal))]))
-        ret += float(r)
-        done = term or trunc
-    return ret
-
-
-def random_rollout_evaluator(simulator: Any, terminal_value: TerminalValue, rng: np.random.Generator) -> LeafEvaluator:
-    """Plain MCTS leaf evaluation (appendix B): uniform priors, one uniformly random roll-out per leaf.
-
-    :param simulator: the search simulator (see :func:`as_simulator`). One with a
-        ``random_playout(state, rng) -> float`` method (the reward still to come after uniformly random
-        moves, drawn as ``rng.integers(n_legal)``, like ``BinPackEnv``'s) plays the roll-outs itself;
-        otherwise they are stepped (:func:`stepped_playout`).
-    :param terminal_value: maps the roll-out's final MDP return to a value.
-    :param rng: roll-out randomness.
-    """
-    playout = getattr(simulator, "random_playout", None)
-
-    def evaluate(obs: list[Any], states: list[Any], returns: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        final = np.empty(len(states))
-        for i, state in enumerate(states):
-            if playout is not None:
-                final[i] = float(returns[i]) + playout(state, rng)
-            else:
-                final[i] = stepped_playout(simulator, state, rng, float(returns[i]))
-        priors = masks / np.maximum(masks.sum(axis=1, keepdims=True), 1)
-        return priors, terminal_value(final)
-
-    return evaluate
+    visit_counts: np.ndarray  #: (n, K) int64 root children's visits (a reused tree's earlier visits included)
+    q_values: np.ndarray  #: (n, K) float64 root children's Q, unvisited legal ones completed (mixed value), illegal -inf
+    policy_target: np.ndarray  #: (n, K) float64 rows summing to 1, 0 on illegal actions
+    root_value: np.ndarray  #: (n,) float64 mean value of the root
+    selected_action: np.ndarray  #: (n,) int64 PUCT: most visited (lowest index on ties); Gumbel: sequential halving's
 
 
 class BatchedMCTS:
-    """``B`` PUCT search trees searched in lockstep, sharing one simulator and one leaf evaluator.
+    """``B`` search trees searched in lockstep, sharing one simulator and one leaf evaluator.
 
-    :param simulator: object with ``get_state``/``set_state``/``step``/``action_masks``/``observe``
-        (:func:`as_simulator`); states must be immutable snapshots.
+    :param simulator: the env the search steps (:func:`as_simulator`); its states must be immutable snapshots.
     :param evaluate: leaf evaluator, called once per simulation wave on all new non-terminal leaves.
     :param terminal_value: value of a terminal state from its MDP return, called at every visit (R2: the
-        ranked reward against the current threshold, :func:`ranked_values`).
+        ranked reward against the current threshold, :func:`sb3_r2.common.ranked_reward.ranked_values`).
     :param n_trees: ``B``, the number of trees (games searched together).
     :param n_actions: ``K``, size of the ``Discrete`` action space.
-    :param c_puct: PUCT exploration constant.
-    :param dirichlet_alpha: concentration of the Dirichlet noise mixed into root priors.
-    :param dirichlet_fraction: weight of that noise (``0`` disables it).
-    :param rng: randomness of the root noise.
+    :param c_puct: PUCT exploration constant (when ``selection`` is ``None``).
+    :param dirichlet_alpha: concentration of the Dirichlet noise mixed into root priors (idem).
+    :param dirichlet_fraction: weight of that noise, ``0`` disables it (idem).
+    :param selection: the search algorithm; ``None``: PUCT with the three settings above (see :func:`make_search`).
+    :param rng: randomness of the root noise (Dirichlet or Gumbel).
     :param initial_capacity: nodes per tree allocated up front (doubled when needed).
     """
 
     def __init__(
         self,
-        simulator: Any,
+        simulator: SearchableEnv,
         evaluate: LeafEvaluator,
         terminal_value: TerminalValue,
         *,
@@ -221,6 +102,7 @@ class BatchedMCTS:
         c_puct: float = 1.25,
         dirichlet_alpha: float = 0.3,
         dirichlet_fraction: float = 0.25,
+        selection: Selection | None = None,
         rng: np.random.Generator | None = None,
         initial_capacity: int = 256,
     ) -> None:
@@ -230,20 +112,28 @@ class BatchedMCTS:
         self.evaluate = evaluate
         self.terminal_value = terminal_value
         self.n_trees, self.n_actions = int(n_trees), int(n_actions)
-        self.c_puct = float(c_puct)
-        self.dirichlet_alpha = float(dirichlet_alpha)
-        self.dirichlet_fraction = float(dirichlet_fraction)
+        self.selection = selection or puct(
+            c_puct=c_puct, dirichlet_alpha=dirichlet_alpha, dirichlet_fraction=dirichlet_fraction
+        )
         self.rng = rng if rng is not None else np.random.default_rng()
         b, c, k = self.n_trees, max(int(initial_capacity), 2), self.n_actions
         self.visits = np.zeros((b, c), np.int32)
         self.value_sum = np.zeros((b, c), np.float64)
+        self.raw_value = np.zeros((b, c), np.float64)
         self.terminal = np.zeros((b, c), bool)
         self.returns = np.zeros((b, c), np.float64)
         self.prior = np.full((b, c, k), -1.0, np.float32)  # (B, C, K), -1 = illegal
         self.children = np.full((b, c, k), -1, np.int32)  # (B, C, K), -1 = not expanded
-        self.root_prior = np.full((b, k), -1.0, np.float32)  # (B, K) root priors with noise
+        # per search call, per root: the transformed prior, the Gumbel draws, the actions the root may select,
+        # sequential halving's schedule and the root-child visits of this call
+        self.root_prior = np.full((b, k), -1.0, np.float32)
+        self.root_gumbel = np.zeros((b, k), np.float64)
+        self.root_considered = np.zeros((b, k), bool)
+        self.schedule = np.zeros((b, 0), np.int64)
+        self.call_visits = np.zeros((b, k), np.int64)
         self.n_nodes = np.zeros(b, np.int64)
         self.states: list[list[Any]] = [[] for _ in range(b)]
+        self.one_tree_path = True  # search() on one tree runs the row-view descent (tests compare it with _wave)
         # profiling counters (seconds, counts)
         self.stats = {"simulations": 0, "waves": 0, "evaluate_s": 0.0, "env_s": 0.0, "search_s": 0.0}
 
@@ -260,6 +150,7 @@ class BatchedMCTS:
         b, k = self.n_trees, self.n_actions
         self.visits = np.concatenate([self.visits, np.zeros((b, extra), np.int32)], axis=1)
         self.value_sum = np.concatenate([self.value_sum, np.zeros((b, extra))], axis=1)
+        self.raw_value = np.concatenate([self.raw_value, np.zeros((b, extra))], axis=1)
         self.terminal = np.concatenate([self.terminal, np.zeros((b, extra), bool)], axis=1)
         self.returns = np.concatenate([self.returns, np.zeros((b, extra))], axis=1)
         self.prior = np.concatenate([self.prior, np.full((b, extra, k), -1.0, np.float32)], axis=1)
@@ -309,9 +200,10 @@ class BatchedMCTS:
         self.prior[trees, nodes] = np.where(masks, p, -1.0)
         self.visits[trees, nodes] = 1
         self.value_sum[trees, nodes] = np.asarray(values, dtype=np.float64)
+        self.raw_value[trees, nodes] = self.value_sum[trees, nodes]
 
     def reroot(self, tree: int, action: int) -> bool:
-        """Tree reuse: make the child reached by ``action`` the new root, keeping its sub-tree.
+        """Tree reuse: make the child reached by ``action`` the new root, keeping its sub-tree and its statistics.
 
         :return: ``False`` (and the tree is cleared) when that child was never expanded or is terminal;
             call :meth:`set_roots` then.
@@ -329,7 +221,7 @@ class BatchedMCTS:
         n, old_n = len(keep_idx), int(self.n_nodes[tree])
         remap = np.full(old_n, -1, np.int32)
         remap[keep_idx] = np.arange(n, dtype=np.int32)
-        for arr in (self.visits, self.value_sum, self.terminal, self.returns, self.prior):
+        for arr in (self.visits, self.value_sum, self.raw_value, self.terminal, self.returns, self.prior):
             arr[tree, :n] = arr[tree, keep_idx]
         ch = self.children[tree, keep_idx]
         self.children[tree, :n] = np.where(ch >= 0, remap[np.maximum(ch, 0)], -1)
@@ -341,40 +233,42 @@ class BatchedMCTS:
         self.n_nodes[tree] = n
         return True
 
-    def root_state(self, tree: int) -> Any:
-        return self.states[tree][0]
-
     # ------------------------------------------------------------------ search
-    def search(self, trees: Sequence[int], n_simulations: int, *, add_noise: bool = False) -> np.ndarray:
+    def search(self, trees: Sequence[int], n_simulations: int, *, add_noise: bool = False) -> SearchOutput:
         """Run ``n_simulations`` simulation waves on ``trees`` (each must have a root).
 
         :param trees: tree indices, shape ``(n,)``.
         :param n_simulations: simulations per tree (added to what a reused tree already holds).
-        :param add_noise: mix Dirichlet noise into the root priors (self-play exploration).
-        :return: root visit counts ``N(root, a)``, shape ``(n, K)`` int64.
+        :param add_noise: exploration: PUCT mixes Dirichlet noise into the root priors, Gumbel draws
+            ``gumbel_scale * Gumbel(0, 1)``; without it the search is deterministic (given the evaluator).
+        :return: the roots' :class:`SearchOutput`.
         """
         trees = np.asarray(trees, dtype=np.int64)
         if np.any(self.n_nodes[trees] == 0):
             raise RuntimeError("search() on a tree without a root; call set_roots() first")
         t0 = time.perf_counter()
-        p = self.prior[trees, 0].astype(np.float64)
-        if add_noise and self.dirichlet_fraction > 0:
-            f = self.dirichlet_fraction
-            for i in range(len(trees)):
-                legal = p[i] >= 0
-                m = int(legal.sum())
-                if m > 1:
-                    p[i, legal] = (1 - f) * p[i, legal] + f * self.rng.dirichlet(np.full(m, self.dirichlet_alpha))
-        self.root_prior[trees] = p
-        if len(trees) == 1:  # a single tree (solving one instance): the scalar descent has far less numpy overhead
+        n_sims = int(n_simulations)
+        prior = self.prior[trees, 0]
+        init = self.selection.root_init(prior, self.rng, add_noise=add_noise, n_simulations=n_sims)
+        self.root_prior[trees] = init.prior
+        self.root_gumbel[trees] = 0.0 if init.gumbel is None else init.gumbel
+        self.root_considered[trees] = prior >= 0 if init.considered is None else init.considered
+        width = 0 if init.schedule is None else init.schedule.shape[1]
+        if self.schedule.shape[1] != width:
+            self.schedule = np.zeros((self.n_trees, width), np.int64)
+        if width:
+            self.schedule[trees] = init.schedule
+        self.call_visits[trees] = 0
+        if len(trees) == 1 and self.one_tree_path:
             b = int(trees[0])
-            for _ in range(int(n_simulations)):
+            for _ in range(n_sims):
                 self._wave_one(b)
         else:
-            for _ in range(int(n_simulations)):
+            for _ in range(n_sims):
                 self._wave(trees)
+        out = self._output(trees)
         self.stats["search_s"] += time.perf_counter() - t0
-        return self.root_counts(trees)
+        return out
 
     def root_counts(self, trees: Sequence[int]) -> np.ndarray:
         """Visit counts of the root's children, shape ``(n, K)``."""
@@ -382,10 +276,46 @@ class BatchedMCTS:
         ch = self.children[trees, 0]
         return np.where(ch >= 0, self.visits[trees[:, None], np.maximum(ch, 0)], 0).astype(np.int64)
 
-    def root_values(self, trees: Sequence[int]) -> np.ndarray:
-        """Mean value of each root, shape ``(n,)``."""
-        trees = np.asarray(trees, dtype=np.int64)
-        return self.value_sum[trees, 0] / np.maximum(self.visits[trees, 0], 1)
+    def _root_data(self, rows: np.ndarray | slice) -> RootData:
+        return RootData(self.root_gumbel[rows], self.root_considered[rows], self.schedule[rows], self.call_visits[rows])
+
+    def _output(self, trees: np.ndarray) -> SearchOutput:
+        s = self._gather(trees, np.zeros(len(trees), np.int64), self.root_prior[trees])
+        policy, action = self.selection.summarize(s, self._root_data(trees))
+        # no simulation yet (n_simulations = 0): the prior is the best policy there is
+        empty = policy.sum(axis=1) <= 0
+        if empty.any():
+            policy[empty] = np.maximum(s.prior[empty], 0.0)
+        q = completed_q(q=s.q, child_visits=s.child_visits, prior=s.prior, raw_value=s.raw_value)
+        root_value = self.value_sum[trees, 0] / np.maximum(self.visits[trees, 0], 1)
+        return SearchOutput(s.child_visits.astype(np.int64), q, policy, root_value, np.asarray(action, np.int64))
+
+    def _stats(self, prior, has, cv, child_sum, child_term, child_ret, node_sum, nv, raw) -> NodeStats:
+        """The one place where node statistics become :class:`NodeStats` rows (both descents call it)."""
+        q = np.where(cv > 0, child_sum / np.maximum(cv, 1), (node_sum / np.maximum(nv, 1))[:, None])
+        term = has & child_term
+        if term.any():
+            q = np.where(term, self.terminal_value(child_ret), q)
+        return NodeStats(prior, q, cv, nv, raw)
+
+    def _gather(self, tb: np.ndarray, nd: np.ndarray, prior: np.ndarray) -> NodeStats:
+        """:class:`NodeStats` of nodes ``nd`` of trees ``tb`` (both ``(n,)``)."""
+        ch = self.children[tb, nd]
+        has = ch >= 0
+        chc = np.maximum(ch, 0)
+        tbc = tb[:, None]
+        cv = np.where(has, self.visits[tbc, chc], 0)
+        return self._stats(
+            prior,
+            has,
+            cv,
+            self.value_sum[tbc, chc],
+            self.terminal[tbc, chc],
+            self.returns[tbc, chc],
+            self.value_sum[tb, nd],
+            self.visits[tb, nd],
+            self.raw_value[tb, nd],
+        )
 
     def _expand(self, b: int, parent: int, a: int) -> tuple[int, Any, float | None]:
         """Step the simulator from node ``parent`` of tree ``b`` by action ``a`` and store the new child.
@@ -410,39 +340,36 @@ class BatchedMCTS:
         return new_id, ob, float(self.terminal_value(self.returns[b, new_id : new_id + 1])[0])
 
     def _wave_one(self, b: int) -> None:
-        """:meth:`_wave` for one tree ``b``: the same selection arithmetic on ``(K,)`` rows instead of ``(n, K)``
-        blocks, so it visits the same nodes and stores the same values bit for bit (tested against it)."""
+        """:meth:`_wave` for one tree ``b``: the same selection functions on ``(1, K)`` row views instead of
+        gathered ``(n, K)`` blocks, so it visits the same nodes and stores the same values bit for bit."""
         if int(self.n_nodes[b]) + 1 > self.capacity:
             self._grow(int(self.n_nodes[b]) + 1)
-        visits, value_sum, terminal, returns, children = (
-            self.visits[b],
-            self.value_sum[b],
-            self.terminal[b],
-            self.returns[b],
-            self.children[b],
-        )
-        neg = np.finfo(np.float64).min
+        visits, value_sum, terminal, returns = self.visits[b], self.value_sum[b], self.terminal[b], self.returns[b]
+        children, raw, sel = self.children[b], self.raw_value[b], self.selection
         node, path = 0, [0]
-        prior = self.root_prior[b]
+        prior = self.root_prior[b : b + 1]
         while True:
-            ch = children[node]
+            ch = children[node : node + 1]
+            has = ch >= 0
             chc = np.maximum(ch, 0)
-            cv = np.where(ch >= 0, visits[chc], 0)
-            nv = visits[node]
-            q = np.where(cv > 0, value_sum[chc] / np.maximum(cv, 1), value_sum[node] / max(nv, 1))
-            term = (ch >= 0) & terminal[chc]
-            if term.any():
-                q = np.where(term, self.terminal_value(returns[chc]), q)
-            score = q + self.c_puct * prior * (np.sqrt(nv) / (1.0 + cv))
-            a = int(np.where(prior >= 0, score, neg).argmax())
-            nxt = int(ch[a])
+            cv = np.where(has, visits[chc], 0)
+            s = self._stats(
+                prior, has, cv, value_sum[chc], terminal[chc], returns[chc],
+                value_sum[node : node + 1], visits[node : node + 1], raw[node : node + 1],
+            )  # fmt: skip
+            if node == 0:
+                a = int(sel.root(s, self._root_data(slice(b, b + 1)))[0])
+                self.call_visits[b, a] += 1
+            else:
+                a = int(sel.interior(s)[0])
+            nxt = int(ch[0, a])
             if nxt < 0:
                 break
             node = nxt
             path.append(node)
             if terminal[node]:
                 break
-            prior = self.prior[b, node]
+            prior = self.prior[b, node : node + 1]
         if nxt >= 0:  # a terminal re-visit: the leaf is the last node on the path
             value = float(self.terminal_value(returns[node : node + 1])[0])
         else:
@@ -458,8 +385,7 @@ class BatchedMCTS:
                 t0 = time.perf_counter()
                 priors, v = self.evaluate([ob], [self.states[b][new_id]], returns[new_id : new_id + 1].copy(), mk)
                 self.stats["evaluate_s"] += time.perf_counter() - t0
-                tb, nodes = np.array([b]), np.array([new_id])
-                self._store_eval(tb, nodes, mk, priors, v)
+                self._store_eval(np.array([b]), np.array([new_id]), mk, priors, v)
                 visits[new_id] = 0  # counted again by the backup below
                 value_sum[new_id] = 0.0
                 value = float(np.asarray(v, dtype=np.float64)[0])
@@ -481,25 +407,16 @@ class BatchedMCTS:
         exp_parent = np.full(n, -1, np.int64)
         exp_action = np.full(n, -1, np.int64)
         depth = 0
-        neg = np.finfo(np.float64).min
         while alive.any():
             idx = ar[alive]
             tb, nd = trees[idx], node[idx]
-            prior = self.root_prior[tb] if depth == 0 else self.prior[tb, nd]  # (n_a, K)
-            ch = self.children[tb, nd]  # (n_a, K)
-            has = ch >= 0
-            chc = np.maximum(ch, 0)
-            cv = np.where(has, self.visits[tb[:, None], chc], 0)
-            nv = self.visits[tb, nd]
-            parent_q = self.value_sum[tb, nd] / np.maximum(nv, 1)
-            q = np.where(cv > 0, self.value_sum[tb[:, None], chc] / np.maximum(cv, 1), parent_q[:, None])
-            term = has & self.terminal[tb[:, None], chc]
-            if term.any():
-                q = np.where(term, self.terminal_value(self.returns[tb[:, None], chc]), q)
-            score = q + self.c_puct * prior * (np.sqrt(nv)[:, None] / (1.0 + cv))
-            score = np.where(prior >= 0, score, neg)
-            a = score.argmax(axis=1)
-            nxt = ch[np.arange(len(idx)), a]
+            if depth == 0:  # every tree is at its root
+                s = self._gather(tb, nd, self.root_prior[tb])
+                a = self.selection.root(s, self._root_data(tb))
+                self.call_visits[tb, a] += 1
+            else:
+                a = self.selection.interior(self._gather(tb, nd, self.prior[tb, nd]))
+            nxt = self.children[tb, nd, a]
             level = np.full(n, -1, np.int64)
             new = nxt < 0
             exp_parent[idx[new]] = nd[new]
@@ -553,3 +470,48 @@ class BatchedMCTS:
             self.value_sum[tb, nodes] += values[ok]
         self.stats["simulations"] += n
         self.stats["waves"] += 1
+
+
+def make_search(
+    simulator: SearchableEnv,
+    evaluate: LeafEvaluator,
+    terminal_value: TerminalValue,
+    *,
+    kind: str = "puct",
+    n_trees: int,
+    n_actions: int,
+    c_puct: float = 1.25,
+    dirichlet_alpha: float = 0.3,
+    dirichlet_fraction: float = 0.25,
+    max_considered_actions: int = 16,
+    gumbel_scale: float = 1.0,
+    c_visit: float = 50.0,
+    c_scale: float = 1.0,
+    rng: np.random.Generator | None = None,
+) -> BatchedMCTS:
+    """A :class:`BatchedMCTS` running PUCT (AlphaZero) or Gumbel AlphaZero (Danihelka et al., ICLR 2022).
+
+    :param simulator: the env the search steps (:func:`as_simulator`).
+    :param evaluate: leaf evaluator (one call per wave).
+    :param terminal_value: value of terminal states from their MDP return, read at every visit.
+    :param kind: ``"puct"`` or ``"gumbel"``.
+    :param n_trees: ``B``; :param n_actions: ``K``.
+    :param c_puct: PUCT exploration constant (PUCT only).
+    :param dirichlet_alpha: Dirichlet root-noise concentration (PUCT only).
+    :param dirichlet_fraction: Dirichlet root-noise weight, ``0`` disables it (PUCT only).
+    :param max_considered_actions: ``m``, actions sequential halving considers at the root (Gumbel only).
+    :param gumbel_scale: scale of the root Gumbel draws with ``add_noise`` (Gumbel only).
+    :param c_visit: ``sigma``'s visit offset (Gumbel only, mctx's ``maxvisit_init``).
+    :param c_scale: ``sigma``'s scale (Gumbel only, mctx's ``value_scale``).
+    :param rng: randomness of the root noise.
+    :raises ValueError: for an unknown ``kind`` or ``max_considered_actions < 1``.
+    """
+    if kind == "puct":
+        selection = puct(c_puct=c_puct, dirichlet_alpha=dirichlet_alpha, dirichlet_fraction=dirichlet_fraction)
+    elif kind == "gumbel":
+        selection = gumbel(
+            max_considered_actions=max_considered_actions, gumbel_scale=gumbel_scale, c_visit=c_visit, c_scale=c_scale
+        )
+    else:
+        raise ValueError(f"search kind must be one of {', '.join(SEARCH_KINDS)}, got {kind!r}")
+    return BatchedMCTS(simulator, evaluate, terminal_value, n_trees=n_trees, n_actions=n_actions, selection=selection, rng=rng)

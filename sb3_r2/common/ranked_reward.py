@@ -49,7 +49,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper
 
-__all__ = ["RankedRewardBuffer", "RankedRewardWrapper", "VecRankedReward", "nearest_rank_index"]
+__all__ = ["RankedRewardBuffer", "RankedRewardWrapper", "VecRankedReward", "nearest_rank_index", "ranked_values"]
 
 # mixed into seeds taken from env resets, so the coin stream differs from the env's own RNG stream
 _COIN_SALT = 0x5232
@@ -88,6 +88,26 @@ def nearest_rank_index(percentile: float, n: int) -> int:
     """
     # multiply before dividing: 90 * 4 / 100 is exactly 3.6, while 0.9 * 4 is not exactly representable
     return min(n - 1, math.floor(percentile * (n - 1) / 100.0 + 0.5))
+
+
+def ranked_values(returns: np.ndarray, *, threshold: float, max_reward: float | None = None, tie: float = 0.0) -> np.ndarray:
+    """Eq. 2 of the paper over an array, for use inside search (the terminal-value function of R2's tree search).
+
+    :param returns: raw MDP returns, any shape.
+    :param threshold: ``r_alpha``; NaN means Rank-Free and returns ``returns`` unchanged (as float64).
+    :param max_reward: returns ``>=`` this are ``+1`` (eq. 2's ``r = 1``); ``None``: no such rule.
+    :param tie: value of a return equal to the threshold. Training targets draw a fair coin there;
+        inside search we use its expectation, ``0``, so that the search is deterministic and consumes no
+        randomness.
+    :return: float64 array of the same shape, in ``{-1, tie, +1}``.
+    """
+    r = np.asarray(returns, dtype=np.float64)
+    if np.isnan(threshold):
+        return r.copy()
+    z = np.where(r > threshold, 1.0, np.where(r < threshold, -1.0, tie))
+    if max_reward is not None:
+        z = np.where(r >= max_reward, 1.0, z)
+    return z
 
 
 class RankedRewardBuffer:

@@ -1,0 +1,135 @@
+"""Simulators and leaf evaluators for tree search (:mod:`sb3_r2.common.mcts`).
+
+:func:`as_simulator` gives the object the search steps: a :class:`~sb3_r2.common.protocol.SearchableEnv` as it is,
+any other small gymnasium env through :class:`DeepCopySimulator`. :func:`random_rollout_evaluator` is the plain
+MCTS leaf evaluation of the R2 paper's appendix B (uniform priors, one random roll-out per leaf).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from sb3_r2.common.protocol import SearchableEnv, is_searchable
+
+__all__ = [
+    "DeepCopySimulator",
+    "LeafEvaluator",
+    "TerminalValue",
+    "as_simulator",
+    "random_rollout_evaluator",
+    "stepped_playout",
+]
+
+#: ``(obs, states, returns (n,), masks (n, K) bool) -> (priors (n, K), values (n,))`` for ``n`` new leaves.
+LeafEvaluator = Callable[[list[Any], list[Any], np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+#: ``returns (...,) -> values (...,)``: the value of terminal states with these MDP returns.
+TerminalValue = Callable[[np.ndarray], np.ndarray]
+
+
+class DeepCopySimulator:
+    """Search-protocol adapter for a small gymnasium env without ``get_state``/``set_state``.
+
+    States are deep copies of ``(env, last observation)``; fine for small envs, slow for big ones.
+
+    :param env: a gymnasium env with a ``Discrete`` action space (``action_masks()`` is used if present).
+    """
+
+    def __init__(self, env: Any) -> None:
+        if not isinstance(env.action_space, spaces.Discrete):
+            raise TypeError(f"tree search needs a Discrete action space, got {env.action_space}")
+        self.env = env
+        self.action_space = env.action_space
+        self.observation_space = env.observation_space
+        self._obs: Any = None
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs
+        return obs, info
+
+    def get_state(self) -> Any:
+        return copy.deepcopy((self.env, self._obs))
+
+    def set_state(self, state: Any) -> None:
+        self.env, self._obs = copy.deepcopy(state)
+
+    def step(self, action: int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._obs = obs
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    def observe(self) -> Any:
+        return self._obs
+
+    def action_masks(self) -> np.ndarray:
+        fn = getattr(self.env, "action_masks", None) or getattr(getattr(self.env, "unwrapped", None), "action_masks", None)
+        if fn is None:
+            return np.ones(self.action_space.n, dtype=bool)
+        return np.asarray(fn(), dtype=bool)
+
+
+def as_simulator(env: Any) -> SearchableEnv:
+    """The object tree search steps: the unwrapped env if it is searchable, else a :class:`DeepCopySimulator`.
+
+    :param env: a gymnasium env (wrapped or not).
+    :raises TypeError: if the action space is not ``Discrete``.
+    """
+    if isinstance(env, DeepCopySimulator):
+        return env
+    base = getattr(env, "unwrapped", env)
+    if not isinstance(base.action_space, spaces.Discrete):
+        raise TypeError(f"tree search needs a Discrete action space, got {base.action_space}")
+    if is_searchable(base):
+        return base
+    return DeepCopySimulator(env)
+
+
+def stepped_playout(simulator: SearchableEnv, state: Any, rng: np.random.Generator, ret: float = 0.0) -> float:
+    """Uniformly random legal moves from ``state`` to the end, through ``simulator.step``.
+
+    :param simulator: the search simulator (see :func:`as_simulator`); left at the final state.
+    :param state: where the roll-out starts.
+    :param rng: one ``rng.integers(n_legal)`` draw per move.
+    :param ret: the return so far; the rewards of the roll-out are added to it in order.
+    :return: ``ret`` plus the roll-out's rewards.
+    """
+    simulator.set_state(state)
+    done = False
+    while not done:
+        legal = np.flatnonzero(simulator.action_masks())
+        _, r, term, trunc, _ = simulator.step(int(legal[rng.integers(len(legal))]))
+        ret += float(r)
+        done = term or trunc
+    return ret
+
+
+def random_rollout_evaluator(
+    simulator: SearchableEnv, terminal_value: TerminalValue, rng: np.random.Generator
+) -> LeafEvaluator:
+    """Plain MCTS leaf evaluation (appendix B): uniform priors, one uniformly random roll-out per leaf.
+
+    :param simulator: the search simulator (see :func:`as_simulator`). One with a
+        ``random_playout(state, rng) -> float`` method (the reward still to come after uniformly random
+        moves, drawn as ``rng.integers(n_legal)``, like ``BinPackEnv``'s) plays the roll-outs itself;
+        otherwise they are stepped (:func:`stepped_playout`).
+    :param terminal_value: maps the roll-out's final MDP return to a value.
+    :param rng: roll-out randomness.
+    """
+    playout = getattr(simulator, "random_playout", None)
+
+    def evaluate(obs: list[Any], states: list[Any], returns: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        final = np.empty(len(states))
+        for i, state in enumerate(states):
+            if playout is not None:
+                final[i] = float(returns[i]) + playout(state, rng)
+            else:
+                final[i] = stepped_playout(simulator, state, rng, float(returns[i]))
+        priors = masks / np.maximum(masks.sum(axis=1, keepdims=True), 1)
+        return priors, terminal_value(final)
+
+    return evaluate
