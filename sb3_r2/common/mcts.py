@@ -202,6 +202,20 @@ class BatchedMCTS:
         self.value_sum[trees, nodes] = np.asarray(values, dtype=np.float64)
         self.raw_value[trees, nodes] = self.value_sum[trees, nodes]
 
+    def _store_one(self, b: int, node: int, mask: np.ndarray, priors: np.ndarray, value: float) -> None:
+        """:meth:`_store_eval` of one ``(1, K)`` row with basic indexing (the same arithmetic, so the same floats),
+        leaving the node at 0 visits for the backup."""
+        p = np.where(mask, np.asarray(priors, dtype=np.float64), 0.0)
+        total = p.sum(axis=1, keepdims=True)
+        if total[0, 0] > 0:
+            p = p / total
+        else:
+            p = mask / np.maximum(mask.sum(axis=1, keepdims=True), 1)
+        self.prior[b, node] = np.where(mask, p, -1.0)[0]
+        self.visits[b, node] = 0
+        self.value_sum[b, node] = 0.0
+        self.raw_value[b, node] = value
+
     def reroot(self, tree: int, action: int) -> bool:
         """Tree reuse: make the child reached by ``action`` the new root, keeping its sub-tree and its statistics.
 
@@ -290,28 +304,29 @@ class BatchedMCTS:
         root_value = self.value_sum[trees, 0] / np.maximum(self.visits[trees, 0], 1)
         return SearchOutput(s.child_visits.astype(np.int64), q, policy, root_value, np.asarray(action, np.int64))
 
-    def _stats(self, prior, has, cv, child_sum, child_term, child_ret, node_sum, nv, raw) -> NodeStats:
-        """The one place where node statistics become :class:`NodeStats` rows (both descents call it)."""
+    def _stats(self, prior, cv, child_sum, child_term, returns, at, node_sum, nv, raw) -> NodeStats:
+        """The one place where node statistics become :class:`NodeStats` rows (both descents call it).
+
+        Unexpanded children (``-1``) read the last node slot of their tree, a sentinel that stays empty (0 visits,
+        value 0, not terminal), so the gathers need no mask.
+        ``returns[at]`` are the children's returns, read only when a child is terminal.
+        """
         q = np.where(cv > 0, child_sum / np.maximum(cv, 1), (node_sum / np.maximum(nv, 1))[:, None])
-        term = has & child_term
-        if term.any():
-            q = np.where(term, self.terminal_value(child_ret), q)
+        if child_term.any():
+            q = np.where(child_term, self.terminal_value(returns[at]), q)
         return NodeStats(prior, q, cv, nv, raw)
 
     def _gather(self, tb: np.ndarray, nd: np.ndarray, prior: np.ndarray) -> NodeStats:
         """:class:`NodeStats` of nodes ``nd`` of trees ``tb`` (both ``(n,)``)."""
         ch = self.children[tb, nd]
-        has = ch >= 0
-        chc = np.maximum(ch, 0)
         tbc = tb[:, None]
-        cv = np.where(has, self.visits[tbc, chc], 0)
         return self._stats(
             prior,
-            has,
-            cv,
-            self.value_sum[tbc, chc],
-            self.terminal[tbc, chc],
-            self.returns[tbc, chc],
+            self.visits[tbc, ch],
+            self.value_sum[tbc, ch],
+            self.terminal[tbc, ch],
+            self.returns,
+            (tbc, ch),
             self.value_sum[tb, nd],
             self.visits[tb, nd],
             self.raw_value[tb, nd],
@@ -342,23 +357,20 @@ class BatchedMCTS:
     def _wave_one(self, b: int) -> None:
         """:meth:`_wave` for one tree ``b``: the same selection functions on ``(1, K)`` row views instead of
         gathered ``(n, K)`` blocks, so it visits the same nodes and stores the same values bit for bit."""
-        if int(self.n_nodes[b]) + 1 > self.capacity:
-            self._grow(int(self.n_nodes[b]) + 1)
+        if int(self.n_nodes[b]) + 2 > self.capacity:  # + 1 new node, + 1 the sentinel
+            self._grow(int(self.n_nodes[b]) + 2)
         visits, value_sum, terminal, returns = self.visits[b], self.value_sum[b], self.terminal[b], self.returns[b]
         children, raw, sel = self.children[b], self.raw_value[b], self.selection
         node, path = 0, [0]
         prior = self.root_prior[b : b + 1]
         while True:
             ch = children[node : node + 1]
-            has = ch >= 0
-            chc = np.maximum(ch, 0)
-            cv = np.where(has, visits[chc], 0)
             s = self._stats(
-                prior, has, cv, value_sum[chc], terminal[chc], returns[chc],
+                prior, visits[ch], value_sum[ch], terminal[ch], returns, ch,
                 value_sum[node : node + 1], visits[node : node + 1], raw[node : node + 1],
             )  # fmt: skip
             if node == 0:
-                a = int(sel.root(s, self._root_data(slice(b, b + 1)))[0])
+                a = int(sel.interior(s)[0] if sel.root is None else sel.root(s, self._root_data(slice(b, b + 1)))[0])
                 self.call_visits[b, a] += 1
             else:
                 a = int(sel.interior(s)[0])
@@ -385,10 +397,8 @@ class BatchedMCTS:
                 t0 = time.perf_counter()
                 priors, v = self.evaluate([ob], [self.states[b][new_id]], returns[new_id : new_id + 1].copy(), mk)
                 self.stats["evaluate_s"] += time.perf_counter() - t0
-                self._store_eval(np.array([b]), np.array([new_id]), mk, priors, v)
-                visits[new_id] = 0  # counted again by the backup below
-                value_sum[new_id] = 0.0
                 value = float(np.asarray(v, dtype=np.float64)[0])
+                self._store_one(b, new_id, mk, priors, value)
         for i in path:
             visits[i] += 1
             value_sum[i] += value
@@ -398,8 +408,8 @@ class BatchedMCTS:
     def _wave(self, trees: np.ndarray) -> None:
         """One simulation in every tree of ``trees``: select, expand, evaluate (one batch), back up."""
         n = len(trees)
-        if int(self.n_nodes[trees].max()) + 1 > self.capacity:
-            self._grow(int(self.n_nodes[trees].max()) + 1)
+        if int(self.n_nodes[trees].max()) + 2 > self.capacity:  # + 1 new node, + 1 the sentinel
+            self._grow(int(self.n_nodes[trees].max()) + 2)
         ar = np.arange(n)
         node = np.zeros(n, np.int64)
         path = [node.copy()]  # per depth: node index per tree, -1 where the tree's path is shorter
@@ -412,7 +422,7 @@ class BatchedMCTS:
             tb, nd = trees[idx], node[idx]
             if depth == 0:  # every tree is at its root
                 s = self._gather(tb, nd, self.root_prior[tb])
-                a = self.selection.root(s, self._root_data(tb))
+                a = self.selection.interior(s) if self.selection.root is None else self.selection.root(s, self._root_data(tb))
                 self.call_visits[tb, a] += 1
             else:
                 a = self.selection.interior(self._gather(tb, nd, self.prior[tb, nd]))

@@ -60,14 +60,14 @@ class Selection(NamedTuple):
     """A search algorithm, as the functions the tree search is parameterised by.
 
     :param root_init: root-prior transform, called once per :meth:`~sb3_r2.common.mcts.BatchedMCTS.search`.
-    :param root: ``(NodeStats, RootData) -> actions (n,)`` at the roots.
+    :param root: ``(NodeStats, RootData) -> actions (n,)`` at the roots; ``None``: ``interior`` there too.
     :param interior: ``NodeStats -> actions (n,)`` below the roots.
     :param summarize: ``(NodeStats, RootData) -> (policy_target (n, K), selected_action (n,))`` of the roots.
     :param name: ``"puct"`` or ``"gumbel"``.
     """
 
     root_init: RootTransform
-    root: Callable[[NodeStats, RootData], np.ndarray]
+    root: Callable[[NodeStats, RootData], np.ndarray] | None
     interior: Callable[[NodeStats], np.ndarray]
     summarize: Callable[[NodeStats, RootData], tuple[np.ndarray, np.ndarray]]
     name: str
@@ -145,10 +145,7 @@ def puct(*, c_puct: float = 1.25, dirichlet_alpha: float = 0.3, dirichlet_fracti
     def interior(s: NodeStats) -> np.ndarray:
         return puct_selection(prior=s.prior, q=s.q, child_visits=s.child_visits, parent_visits=s.visits, c_puct=c)
 
-    def root(s: NodeStats, r: RootData) -> np.ndarray:
-        return interior(s)
-
     def summarize(s: NodeStats, r: RootData) -> tuple[np.ndarray, np.ndarray]:
         return visit_policy(s.child_visits), np.asarray(s.child_visits).argmax(axis=1).astype(np.int64)
 
-    return Selection(root_init, root, interior, summarize, "puct")
+    return Selection(root_init, None, interior, summarize, "puct")

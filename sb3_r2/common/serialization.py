@@ -343,5 +343,3 @@ def safe_custom_objects(
                 "can run code); if you trust the file, load it once with trust_pickle=True (--trust-pickle) and save it again"
             )
     return objs
-
-
