@@ -143,6 +143,11 @@ def test_improved_policy_has_at_least_the_priors_expected_completed_q(k, seed):
     cq = completed_q(q=q, child_visits=visits, prior=prior, raw_value=raw)
     improved = policy_improvement(masked_logits(prior), sigma_q(q=q, child_visits=visits, prior=prior, raw_value=raw))
     assert np.all(np.isfinite(improved)) and np.allclose(improved.sum(axis=1), 1.0) and np.all(improved[~legal] == 0)
+    # sigma as mctx writes it: (c_visit + max N) * c_scale * (cq - min) / max(max - min, 1e-8), min and max over legal actions
+    lo = np.where(legal, cq, np.inf).min(axis=1, keepdims=True)
+    hi = np.where(legal, cq, -np.inf).max(axis=1, keepdims=True)
+    ref = (50.0 + visits.max(axis=1, keepdims=True)) * 1.0 * (np.where(legal, cq, lo) - lo) / np.maximum(hi - lo, 1e-8)
+    np.testing.assert_allclose(sigma_q(q=q, child_visits=visits, prior=prior, raw_value=raw), ref, rtol=1e-12, atol=1e-9)
     base = np.maximum(prior, 0.0)
     safe = np.where(legal, cq, 0.0)
     assert np.all((improved * safe).sum(axis=1) >= (base * safe).sum(axis=1) - 1e-9)

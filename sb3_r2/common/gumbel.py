@@ -94,6 +94,32 @@ def _softmax(logits: np.ndarray) -> np.ndarray:
     return e / e.sum(axis=1, keepdims=True)
 
 
+def _transform(
+    prior: np.ndarray, q: np.ndarray, child_visits: np.ndarray, raw_value: np.ndarray, c_visit: float, c_scale: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One pass for a node batch: ``(legal, logits, completed q, sigma(completed q))``, each ``(n, K)``.
+
+    The selection functions run this at every node of every simulation, so it shares its intermediate arrays.
+    """
+    p = np.asarray(prior, dtype=np.float64)
+    legal = p >= 0
+    p_safe = np.maximum(p, _TINY)
+    logits = np.where(legal, np.log(p_safe), -np.inf)
+    visited = child_visits > 0
+    n_sum = child_visits.sum(axis=1)
+    # mixed value; tiny instead of 0 for a visited child's prior: its weight stays positive, so never 0/0
+    w = np.where(visited, p_safe, 0.0)
+    w_sum = w.sum(axis=1)
+    weighted_q = (w * q).sum(axis=1) / np.where(w_sum > 0, w_sum, 1.0)
+    mixed = (np.asarray(raw_value, dtype=np.float64) + n_sum * weighted_q) / (n_sum + 1)
+    cq = np.where(visited, q, mixed[:, None])
+    lo = np.where(legal, cq, np.inf).min(axis=1, keepdims=True)
+    hi = np.where(legal, cq, -np.inf).max(axis=1, keepdims=True)
+    scale = (c_visit + child_visits.max(axis=1, keepdims=True)) * c_scale / np.maximum(hi - lo, 1e-8)
+    sigma = np.where(legal, (cq - lo) * scale, 0.0)
+    return legal, logits, np.where(legal, cq, -np.inf), sigma
+
+
 def mixed_value(*, raw_value: np.ndarray, q: np.ndarray, child_visits: np.ndarray, prior: np.ndarray) -> np.ndarray:
     """mctx's ``_compute_mixed_value``: ``(v + sum_b N(b) * sum_{visited a} P(a) q(a) / sum_{visited a} P(a)) / (1 + sum N)``,
     an estimate of the node's value under its prior that uses the visited children's Q.
@@ -106,7 +132,6 @@ def mixed_value(*, raw_value: np.ndarray, q: np.ndarray, child_visits: np.ndarra
     """
     n_sum = child_visits.sum(axis=1)
     visited = child_visits > 0
-    # tiny instead of 0: a visited child with prior 0 still has a weight, so the sum below is never 0/0
     p = np.where(visited, np.maximum(np.asarray(prior, dtype=np.float64), _TINY), 0.0)
     p_sum = p.sum(axis=1)
     weighted_q = np.where(visited, p * q, 0.0).sum(axis=1) / np.where(p_sum > 0, p_sum, 1.0)
@@ -131,19 +156,13 @@ def sigma_q(
     raw_value: np.ndarray,
     c_visit: float = 50.0,
     c_scale: float = 1.0,
-    epsilon: float = 1e-8,
 ) -> np.ndarray:
     """``sigma(completed q) = (c_visit + max_b N(b)) * c_scale * rescaled q`` (mctx ``qtransform_completed_by_mix_value``),
-    with the completed Q rescaled to ``[0, 1]`` by its min and max over the row's legal actions.
+    with the completed Q rescaled to ``[0, 1]`` by its min and max over the row's legal actions (epsilon 1e-8).
 
     :return: ``(n, K)`` float64, 0 on illegal actions.
     """
-    legal = np.asarray(prior) >= 0
-    cq = completed_q(q=q, child_visits=child_visits, prior=prior, raw_value=raw_value)
-    lo = np.where(legal, cq, np.inf).min(axis=1, keepdims=True)
-    hi = np.where(legal, cq, -np.inf).max(axis=1, keepdims=True)
-    scaled = np.where(legal, (cq - lo) / np.maximum(hi - lo, epsilon), 0.0)
-    return (c_visit + child_visits.max(axis=1, keepdims=True)) * c_scale * scaled
+    return _transform(prior, q, child_visits, raw_value, c_visit, c_scale)[3]
 
 
 def policy_improvement(logits: np.ndarray, sigma: np.ndarray) -> np.ndarray:
@@ -198,8 +217,7 @@ def gumbel_root_selection(
     :param call_visits: ``(n, K)`` visits made during this search call.
     :return: ``(n,)`` int64 actions, always considered ones.
     """
-    logits = masked_logits(prior)
-    sig = sigma_q(q=q, child_visits=child_visits, prior=prior, raw_value=raw_value, c_visit=c_visit, c_scale=c_scale)
+    _, logits, _, sig = _transform(prior, q, child_visits, raw_value, c_visit, c_scale)
     score = score_considered(considered_visit, gumbel, logits, sig, call_visits)
     return _masked_argmax(score, considered, gumbel + logits + sig)
 
@@ -217,11 +235,9 @@ def gumbel_interior_selection(
 
     :return: ``(n,)`` int64 actions.
     """
-    logits = masked_logits(prior)
-    sig = sigma_q(q=q, child_visits=child_visits, prior=prior, raw_value=raw_value, c_visit=c_visit, c_scale=c_scale)
-    probs = policy_improvement(logits, sig)
-    score = probs - child_visits / (1.0 + child_visits.sum(axis=1, keepdims=True))
-    return np.where(np.asarray(prior) >= 0, score, -np.inf).argmax(axis=1).astype(np.int64)
+    legal, logits, _, sig = _transform(prior, q, child_visits, raw_value, c_visit, c_scale)
+    score = _softmax(logits + sig) - child_visits / (1.0 + child_visits.sum(axis=1, keepdims=True))
+    return np.where(legal, score, -np.inf).argmax(axis=1)
 
 
 def gumbel(
@@ -281,8 +297,7 @@ def gumbel(
         )
 
     def summarize(s: NodeStats, r: RootData) -> tuple[np.ndarray, np.ndarray]:
-        logits = masked_logits(s.prior)
-        sig = sigma_q(q=s.q, child_visits=s.child_visits, prior=s.prior, raw_value=s.raw_value, c_visit=cv, c_scale=cs)
+        _, logits, _, sig = _transform(s.prior, s.q, s.child_visits, s.raw_value, cv, cs)
         top = np.where(r.considered, r.call_visits, -1).max(axis=1)
         score = score_considered(top, r.gumbel, logits, sig, r.call_visits)
         return policy_improvement(logits, sig), _masked_argmax(score, r.considered, r.gumbel + logits + sig)

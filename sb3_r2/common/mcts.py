@@ -433,7 +433,7 @@ class BatchedMCTS:
             exp_action[idx[new]] = a[new]
             level[idx[~new]] = nxt[~new]
             alive[idx[new]] = False
-            stop_term = ~new & self.terminal[tb, np.maximum(nxt, 0)]
+            stop_term = self.terminal[tb, nxt]  # the sentinel (nxt = -1) is not terminal
             alive[idx[stop_term]] = False
             node[idx[~new]] = nxt[~new]
             if (~new).any():
