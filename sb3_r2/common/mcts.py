@@ -284,12 +284,6 @@ class BatchedMCTS:
         self.stats["search_s"] += time.perf_counter() - t0
         return out
 
-    def root_counts(self, trees: Sequence[int]) -> np.ndarray:
-        """Visit counts of the root's children, shape ``(n, K)``."""
-        trees = np.asarray(trees, dtype=np.int64)
-        ch = self.children[trees, 0]
-        return np.where(ch >= 0, self.visits[trees[:, None], np.maximum(ch, 0)], 0).astype(np.int64)
-
     def _root_data(self, rows: np.ndarray | slice) -> RootData:
         return RootData(self.root_gumbel[rows], self.root_considered[rows], self.schedule[rows], self.call_visits[rows])
 
