@@ -16,12 +16,11 @@ from dataclasses import dataclass, field
 from numbers import Real
 from typing import Any
 
+from sb3_r2.common.mcts import SEARCH_KINDS  # the tree searches of make_search
 from sb3_r2.common.validation import int_at_least, percentile_or_none, positive_number
 
 __all__ = ["DEFAULTS", "SEARCH_KINDS", "R2ZeroConfig", "check_setting", "config_fields"]
 
-#: the tree searches of :func:`sb3_r2.common.mcts.make_search`
-SEARCH_KINDS = ("puct", "gumbel")
 
 
 def _at_least(low: int) -> Callable[[Any, str], int]:
