@@ -26,6 +26,8 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_r2.r2zero.fast_forward import NumpySetForward
+
 __all__ = ["MaskableSetPolicy", "SetNetwork", "SetPolicy", "candidate_space", "compatible_observation_space"]
 
 _KEYS = ("actions", "action_mask")
@@ -133,6 +135,11 @@ class SetPolicy(BasePolicy):
     :param optimizer_kwargs: its extra arguments.
     """
 
+    #: :meth:`evaluate_numpy` runs :class:`~sb3_r2.r2zero.fast_forward.NumpySetForward` (the same result, a few
+    #: times faster at tree-search batch sizes) on the CPU when ``B * K`` is at most this; torch above it (its
+    #: elementwise kernels use all torch threads) and on other devices. 0 always runs torch.
+    numpy_forward_max_rows: int = 16384
+
     def __init__(
         self,
         observation_space: spaces.Dict,
@@ -159,6 +166,8 @@ class SetPolicy(BasePolicy):
         self.embed_dim, self.n_layers, self.head_dim, self.activation_fn = embed_dim, n_layers, head_dim, activation_fn
         self.net = SetNetwork(f, embed_dim=embed_dim, n_layers=n_layers, head_dim=head_dim, activation_fn=activation_fn)
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        # (net, device, its NumpySetForward or None when it has none): built at the first small CPU batch
+        self._numpy_forward: tuple[nn.Module, th.device, NumpySetForward | None] | None = None
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -181,14 +190,31 @@ class SetPolicy(BasePolicy):
             return logits.argmax(dim=-1)
         return th.distributions.Categorical(logits=logits).sample()
 
-    @th.no_grad()
     def evaluate_numpy(self, actions: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Priors and values for a numpy batch (the MCTS leaf evaluator).
+
+        On the CPU and for small batches (:attr:`numpy_forward_max_rows`) the forward runs in numpy
+        (:class:`~sb3_r2.r2zero.fast_forward.NumpySetForward`, equal to torch's up to float32 rounding).
 
         :param actions: ``(B, K, F)`` candidate features.
         :param masks: ``(B, K)`` bool.
         :return: ``(priors (B, K) float64 summing to 1 over valid slots, values (B,) float64)``.
         """
+        if masks.shape[0] * masks.shape[1] <= self.numpy_forward_max_rows:
+            cached = self._numpy_forward
+            # a built forward notices device and dtype changes itself (it returns None); a net without one is
+            # asked again after it moved
+            if cached is None or cached[0] is not self.net or (cached[2] is None and cached[1] != self.device):
+                fast = NumpySetForward(self.net) if NumpySetForward.supports(self.net) else None
+                cached = self._numpy_forward = (self.net, self.device, fast)
+            out = None if cached[2] is None else cached[2](actions, masks)
+            if out is not None:
+                return out
+        return self._evaluate_torch(actions, masks)
+
+    @th.no_grad()
+    def _evaluate_torch(self, actions: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`evaluate_numpy` with the torch network (any device)."""
         k = masks.shape[1]
         slots = np.flatnonzero(masks.any(axis=0))
         m = int(slots[-1]) + 1 if len(slots) else 1
