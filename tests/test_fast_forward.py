@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from torch import nn
 
-from sb3_r2.r2zero import R2Zero
+from sb3_r2.r2zero import R2Zero, fast_forward
 from sb3_r2.r2zero.fast_forward import NumpySetForward, numpy_activation
 from sb3_r2.r2zero.policies import SetNetwork, SetPolicy
 
@@ -203,7 +203,22 @@ def test_evaluate_numpy_sees_set_parameters(tmp_path):
     assert_same(c.policy.evaluate_numpy(actions, masks), torch_reference(b.policy.net, actions, masks))
 
 
-def test_numpy_forward_is_deterministic_and_takes_read_only_input():
+@pytest.fixture(params=["numpy products", "torch products"])
+def product_kernel(request, monkeypatch):
+    """Both kernels of the linear layers: numpy's matmul (small products) and torch's addmm (large ones)."""
+    if request.param == "torch products":
+        monkeypatch.setattr(fast_forward, "_NUMPY_MATMUL_MAX", 0)
+    return request.param
+
+
+def test_both_product_kernels_equal_torch(product_kernel):
+    policy = make_policy(n_layers=3)
+    actions, masks = random_obs(6, seed=5)
+    masks[2] = False
+    assert_same(policy.evaluate_numpy(actions, masks), torch_reference(policy.net, actions, masks))
+
+
+def test_numpy_forward_is_deterministic_and_takes_read_only_input(product_kernel):
     policy = make_policy()
     actions, masks = random_obs(7, seed=3)
     first = policy.evaluate_numpy(actions, masks)

@@ -1,17 +1,23 @@
 """A numpy forward of :class:`~sb3_r2.r2zero.policies.SetNetwork` for the small CPU batches of tree search.
 
 One MCTS simulation on one tree evaluates one leaf: a batch of one state with a few dozen candidates. There
-the torch forward is dominated by per-operator dispatch (about 25 operators at several microseconds each),
-not by arithmetic. The same forward in numpy costs about a microsecond per operator plus the BLAS calls, a
-few times faster below a batch size of a few dozen states (``benchmarks/bench_network.py``); above it torch's
-kernels win and :meth:`SetPolicy.evaluate_numpy <sb3_r2.r2zero.policies.SetPolicy.evaluate_numpy>` keeps torch.
-AlphaZero-style searches commonly batch or compile the leaf evaluator for the same reason (e.g. mctx, which
-``jax.jit``-compiles the network call, Babuschkin et al., *The DeepMind JAX Ecosystem*, 2020).
+torch's forward is dominated by per-operator dispatch and module calls (about 25 operators at several
+microseconds each), not by arithmetic. This forward runs the same operators on numpy arrays (about a
+microsecond each) and gives the products big enough to matter to torch's own ``addmm``: 2 to 3 times faster
+per call at ``B = 1`` and still ahead at ``B = 50`` with one torch thread (``benchmarks/bench_network.py``).
+mctx (the search library of Danihelka et al., *Policy improvement by planning with Gumbel*, ICLR 2022) avoids
+the same cost by running the network ``jax.jit``-compiled; ``torch.compile`` would need a C compiler and
+seconds of warm-up per process, and TorchScript keeps the per-operator dispatch.
 
-The weights are read as zero-copy numpy views of the parameters' CPU storage (``Tensor.numpy()`` shares
-memory), so an optimiser step or ``load_state_dict`` (both write the parameters in place) is seen at the next
-call without any cache. The views are rebuilt whenever a parameter object, its storage, dtype or shape
-changes (``load_state_dict(assign=True)``, ``.to(...)``, ``param.data = ...``), checked at every call.
+The weights are read through zero-copy views of the parameters' CPU storage (``Tensor.numpy()`` and
+``detach()`` share memory), so an optimiser step or ``load_state_dict`` (both write the parameters in place)
+is seen at the next call, with no copy to go stale. Whatever replaces a parameter or its storage
+(``load_state_dict(assign=True)``, ``.to(...)``, ``param.data = ...``) is noticed at the next call by the
+storage addresses, and the views are rebuilt; a parameter that is no longer float32 on the CPU hands the
+call back to torch.
+
+Results equal torch's up to float32 rounding (about 1e-8 on the priors; tested with rtol 1e-5 over random
+shapes and masks), and the same input gives the same output at every call.
 """
 
 from __future__ import annotations
