@@ -8,6 +8,11 @@ what ``evaluate_numpy`` runs, torch above ``SetPolicy.numpy_forward_max_rows``.
 
     python benchmarks/bench_network.py                    # 2D and 3D, B = 1 8 32 50, 1 torch thread
     python benchmarks/bench_network.py --dims 3 --batch 1 100 --threads 2
+    python benchmarks/bench_network.py --search 1,300 32,300 50,50   # also bench_mcts's search, both paths
+
+With ``--search B,SIMS ...`` it also runs ``benchmarks/bench_mcts.py``'s full games with ``B`` trees and ``SIMS``
+simulations per move, once with the torch forward (``SetPolicy.numpy_forward_max_rows = 0``) and once with
+the numpy forward, alternating for two rounds, and prints the best simulations/s of each.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import torch as th
 
 import sb3_r2  # noqa: F401  (registers the envs)
 from sb3_r2.r2zero import R2Zero
+from sb3_r2.r2zero.policies import SetPolicy
 
 
 def game_states(dim: int, n_items: int, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -57,6 +63,7 @@ def main() -> None:
     p.add_argument("--budget", type=float, default=0.2, help="seconds per timing round and path (about)")
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--search", nargs="*", default=[], metavar="B,SIMS", help="bench_mcts cells to time with both paths")
     args = p.parse_args()
     th.set_num_threads(args.threads)
     print(f"torch threads {th.get_num_threads()}, {args.n_items} items, default SetPolicy, per-call time in microseconds")
@@ -81,6 +88,37 @@ def main() -> None:
             note = "" if m.size <= policy.numpy_forward_max_rows else "  (above numpy_forward_max_rows: torch)"
             times = f"{t_torch * 1e6:>9.0f} {t_np * 1e6:>9.0f} {t_torch / t_np:>7.2f}x"
             print(f"{dim:>3} {b:>4} {k:>4} {times} {dp:>9.1e} {dv:>9.1e}{note}")
+    if args.search:
+        search_table(args.dims, [tuple(int(v) for v in cell.split(",")) for cell in args.search], args.n_items, args.seed)
+
+
+def search_table(dims: list[int], cells: list[tuple[int, int]], n_items: int, seed: int) -> None:
+    """bench_mcts's simulations/s with the torch forward against the numpy forward (best of two alternating rounds)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from bench_mcts import bench
+
+    default = SetPolicy.numpy_forward_max_rows
+    print("\nsearch (bench_mcts, full games): simulations/s, best of 2; torch forward against numpy forward")
+    print(f"{'dim':>3} {'B':>4} {'sims':>5} {'torch':>7} {'numpy':>7} {'speed-up':>8} {'net share':>9} {'env share':>9}")
+    try:
+        for dim in dims:
+            for b, sims in cells:
+                best: dict[str, dict[str, float]] = {}
+                for _ in range(2):
+                    for name, rows in (("torch", 0), ("numpy", default)):
+                        SetPolicy.numpy_forward_max_rows = rows
+                        r = bench(dim, b, sims, n_items, None, seed)
+                        if name not in best or r["sims_per_s"] > best[name]["sims_per_s"]:
+                            best[name] = r
+                t, n = best["torch"], best["numpy"]
+                shares = f"{n['eval_share']:>9.0%} {n['env_share']:>9.0%}"
+                rates = f"{t['sims_per_s']:>7.0f} {n['sims_per_s']:>7.0f} {n['sims_per_s'] / t['sims_per_s']:>7.2f}x"
+                print(f"{dim:>3} {b:>4} {sims:>5} {rates} {shares}")
+    finally:
+        SetPolicy.numpy_forward_max_rows = default
 
 
 if __name__ == "__main__":
