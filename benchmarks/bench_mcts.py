@@ -14,39 +14,14 @@ from __future__ import annotations
 
 import argparse
 import time
-from typing import Any
 
 import gymnasium as gym
 import torch as th
 
 import sb3_r2  # noqa: F401  (registers the envs)
-from sb3_r2.common.mcts import SEARCH_KINDS, BatchedMCTS, make_search
+from sb3_r2.common.game_driver import play_games, selected_action
+from sb3_r2.common.mcts import SEARCH_KINDS, make_search
 from sb3_r2.r2zero import R2Zero
-
-
-def play(search: BatchedMCTS, sim: Any, states: list[Any], n_simulations: int) -> None:
-    """Play every game from ``states`` to the end in lockstep, each move the search's ``selected_action``."""
-    n = len(states)
-    search.set_roots(list(range(n)), states)
-    cur, rets, active = list(states), [0.0] * n, list(range(n))
-    while active:
-        out = search.search(active, n_simulations)
-        fresh, still = [], []
-        for row, i in enumerate(active):
-            a = int(out.selected_action[row])
-            sim.set_state(cur[i])
-            _, r, term, trunc, _ = sim.step(a)
-            rets[i] += float(r)
-            cur[i] = sim.get_state()
-            if term or trunc:
-                search.clear(i)
-                continue
-            still.append(i)
-            if not search.reroot(i, a):
-                fresh.append(i)
-        if fresh:
-            search.set_roots(fresh, [cur[i] for i in fresh], [rets[i] for i in fresh])
-        active = still
 
 
 def bench(
@@ -59,22 +34,28 @@ def bench(
     for k in range(n_parallel):
         sim.reset(seed=seed + k)
         states.append(sim.get_state())
-    search = make_search(
-        sim,
-        model._network_evaluator(),
-        model._terminal_value,
-        kind=kind,
-        n_trees=n_parallel,
-        n_actions=sim.action_space.n,
-        c_puct=model.c_puct,
-        dirichlet_alpha=model.dirichlet_alpha,
-        dirichlet_fraction=model.dirichlet_fraction,
-        max_considered_actions=max_considered,
-        rng=model._rng,
-    )
+    def make(n_trees: int):
+        return make_search(
+            sim,
+            model._network_evaluator(),
+            model._terminal_value,
+            kind=kind,
+            n_trees=n_trees,
+            n_actions=sim.action_space.n,
+            c_puct=model.c_puct,
+            dirichlet_alpha=model.dirichlet_alpha,
+            dirichlet_fraction=model.dirichlet_fraction,
+            max_considered_actions=max_considered,
+            rng=model._rng,
+        )
+
+    warm = make(1)  # untimed: numba's compilation and the first network calls
+    warm.set_roots([0], states[:1])
+    warm.search([0], 4)
+    search = make(n_parallel)
     t0 = time.perf_counter()
     if moves is None:
-        play(search, sim, states, n_simulations)
+        play_games(search, sim, states, n_simulations=n_simulations, choose=selected_action)
     else:
         search.set_roots(list(range(n_parallel)), states)
         for _ in range(moves):
