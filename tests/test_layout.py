@@ -17,9 +17,9 @@ import sb3_r2.envs
 ROOT = Path(sb3_r2.__file__).parent
 LIBRARY = ("sb3_r2.r2zero", "sb3_r2.common", "sb3_r2.baselines")
 ENVS = Path(sb3_r2.envs.__file__).parent
-#: files allowed over the size limit: the CP-SAT model is one long formulation; the others hold the game loops
-#: and the search that issue #13 (game driver, search engine) rewrites, and the env kernels its speed work changes
-LONG_FILES = {"baselines/cpsat.py", "r2zero/r2zero.py", "common/mcts.py", "envs/binpack.py", "envs/geometry.py"}
+BENCHMARKS = ROOT.parent / "benchmarks"
+#: the one file allowed over the size limit: the CP-SAT model is one long formulation
+LONG_FILES = {"baselines/cpsat.py"}
 MAX_LINES = 500
 
 
@@ -103,5 +103,6 @@ def _installed(name: str) -> bool:
 def test_no_file_over_the_size_limit():
     files = {str(p.relative_to(ROOT)): p for p in ROOT.rglob("*.py")}
     files.update({f"envs/{p.relative_to(ENVS)}": p for p in ENVS.rglob("*.py")})
+    files.update({f"benchmarks/{p.relative_to(BENCHMARKS)}": p for p in BENCHMARKS.rglob("*.py")})  # none when installed
     sizes = {k: len(p.read_text(encoding="utf-8").splitlines()) for k, p in files.items()}
     assert {k: n for k, n in sizes.items() if n > MAX_LINES and k not in LONG_FILES} == {}

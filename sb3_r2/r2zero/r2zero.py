@@ -6,6 +6,9 @@ games searched in lockstep, one network call per simulation wave), reshapes each
 stores ``(s, pi, z)`` for every move in the replay ``D`` (the last ``replay_games`` games), then takes
 ``gradient_steps`` Adam steps on mini-batches drawn uniformly from ``D``: cross-entropy of the policy to
 ``pi`` and mean squared error of the value to ``z``.
+
+This module holds the self-play and training loop; inference (``predict``, ``solve``) is mixed in from
+:mod:`sb3_r2.r2zero.solving`, saving and loading from :mod:`sb3_r2.r2zero.persistence`.
 """
 
 from __future__ import annotations
@@ -32,11 +35,11 @@ from sb3_r2.common.game_driver import GameRecord, Move, play_games, sample_visit
 from sb3_r2.common.mcts import BatchedMCTS, as_simulator, make_search, ranked_values
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.common.ranked_reward import RankedRewardBuffer
-from sb3_r2.common.validation import int_at_least as _int_at_least
-from sb3_r2.r2zero.config import DEFAULTS, R2ZeroConfig, check_setting
+from sb3_r2.r2zero.config import DEFAULTS, R2ZeroConfig
 from sb3_r2.r2zero.game_replay import GameReplay
 from sb3_r2.r2zero.persistence import R2ZeroPersistence
 from sb3_r2.r2zero.policies import SetPolicy
+from sb3_r2.r2zero.solving import R2ZeroSolving, _result
 
 __all__ = ["GameReplay", "R2Zero"]
 
@@ -44,7 +47,7 @@ SelfR2Zero = TypeVar("SelfR2Zero", bound="R2Zero")
 
 
 
-class R2Zero(R2ZeroPersistence, BaseAlgorithm):
+class R2Zero(R2ZeroPersistence, R2ZeroSolving, BaseAlgorithm):
     """Ranked Reward (R2) self-play with MCTS (Laterre et al. 2018, Algorithm 1).
 
     :param policy: ``"SetPolicy"`` (sec. 4.2) or a :class:`~sb3_r2.r2zero.policies.SetPolicy` subclass.
@@ -442,101 +445,6 @@ class R2Zero(R2ZeroPersistence, BaseAlgorithm):
         self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         self.logger.dump(step=self.num_timesteps)
-
-    # ------------------------------------------------------------------ inference
-    def predict(
-        self,
-        observation: np.ndarray | dict[str, np.ndarray],
-        state: tuple[np.ndarray, ...] | None = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """The network alone: masked argmax of the policy logits (``deterministic=False`` samples).
-
-        Unlike SB3's default, ``deterministic`` is ``True``: R2's network is used greedily (appendix C).
-        Use :meth:`solve` for MCTS at inference.
-        """
-        return self.policy.predict(observation, state, episode_start, deterministic)
-
-    def solve(
-        self,
-        env_or_items: Any,
-        *,
-        n_simulations: int | None = None,
-        c_puct: float | None = None,
-        n_parallel: int = 50,
-        support: bool = True,
-        search: str | None = None,
-        max_considered_actions: int | None = None,
-    ) -> dict[str, Any] | list[dict[str, Any]]:
-        """Solve with the search guided by the network, deterministically: no exploration noise, tree reuse, and
-        the search's choice at every move (PUCT: the most visited; Gumbel: sequential halving's survivor).
-
-        It runs on :attr:`n_threads` torch threads (1 by default), so a model gives the same packings on
-        every machine.
-
-        :param env_or_items: a searchable env already ``reset`` (one game from its current state), one
-            ``(N, dim)`` item array, or a list of item arrays (solved ``n_parallel`` at a time in lockstep).
-        :param n_simulations: simulations per move (default: the training setting).
-        :param c_puct: PUCT constant (default: the training setting).
-        :param n_parallel: games searched together for a list of instances.
-        :param support: centre-of-gravity constraint of the env built for item arrays.
-        :param search: ``"puct"`` or ``"gumbel"`` (default: the training setting).
-        :param max_considered_actions: Gumbel's root actions ``m`` (default: the training setting).
-        :return: per game ``{"reward", "actions", "info"}`` (plus ``"positions"``, ``"sizes"`` for items);
-            a list for a list of instances.
-        """
-        n_sim = self.n_simulations if n_simulations is None else _int_at_least(n_simulations, 1, "n_simulations")
-        kind = self.search if search is None else check_setting("search", search)
-        m = (
-            self.max_considered_actions
-            if max_considered_actions is None
-            else check_setting("max_considered_actions", max_considered_actions)
-        )
-        with torch_threads(self.n_threads):
-            return self._solve(
-                env_or_items, n_simulations=n_sim, c_puct=c_puct, n_parallel=n_parallel, support=support, search=kind, m=m
-            )
-
-    def _solve(self, env_or_items: Any, *, n_simulations, c_puct, n_parallel, support, search, m) -> Any:
-        from sb3_r2.envs.binpack import BinPackEnv, default_max_candidates  # local: algorithm importable without envs
-
-        def play(sim: Any, states: list[Any]) -> list[dict[str, Any]]:
-            tree_search = self._make_search(sim, len(states), c_puct=c_puct, search=search, max_considered_actions=m)
-            return [_result(g) for g in play_games(tree_search, sim, states, n_simulations=n_simulations).games]
-
-        if hasattr(env_or_items, "step"):
-            sim = as_simulator(env_or_items)
-            return play(sim, [sim.get_state()])[0]
-        single = isinstance(env_or_items, np.ndarray) and env_or_items.ndim == 2
-        item_sets = [np.asarray(env_or_items)] if single else [np.asarray(x) for x in env_or_items]
-        if not item_sets:
-            return []
-        dim = item_sets[0].shape[1]
-        k, f = self.observation_space["actions"].shape
-        if f != 3 * dim + 4:
-            raise ValueError(f"this model was trained on {(f - 4) // 3}D instances, got {dim}D items")
-        n_items = max(len(x) for x in item_sets)
-        # never prune harder than the env's default for this size: a 10-item model's K would cut large sets
-        env = BinPackEnv.sized_for(
-            dim, n_items, support=support, max_candidates=max(k, default_max_candidates(dim, n_items))
-        )
-        states = []
-        for items in item_sets:
-            env.reset(options={"items": items})
-            states.append(env.get_state())
-        out: list[dict[str, Any]] = []
-        # one search per block (not a pool over all): each block's network calls batch the same games as before
-        for lo in range(0, len(states), n_parallel):
-            out += play(env, states[lo : lo + n_parallel])
-        for res in out:
-            env.set_state(res.pop("state"))
-            res["positions"], res["sizes"] = env.packing()
-        return out[0] if single else out
-
-
-def _result(game: GameRecord) -> dict[str, Any]:
-    return {"reward": game.episode_return, "actions": game.moves, "info": game.info, "state": game.state}
 
 
 def run_search_games(
