@@ -19,7 +19,6 @@ from sb3_r2.common.mcts import SearchOutput, make_search, random_rollout_evaluat
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import check_packing, packing_reward
-from sb3_r2.r2zero.r2zero import run_search_games
 
 
 def identity(r):
@@ -83,17 +82,6 @@ def test_without_record_the_per_move_lists_stay_empty():
     states, _ = start_states(env, [4, 4])
     games = play_games(plain_search(env, 2), env, states, n_simulations=4).games
     assert all(g.length == 4 and not g.observations and not g.masks and not g.policy_targets for g in games)
-
-
-def test_run_search_games_is_the_driver():
-    env = BinPackEnv(dim=2, n_items=5)
-    states, _ = start_states(env, [5, 4, 5])
-    old = run_search_games(None, env, states, 10, search=plain_search(env, 3, seed=4))
-    new = play_games(plain_search(env, 3, seed=4), env, states, n_simulations=10).games
-    assert [r["actions"] for r in old] == [g.moves for g in new]
-    assert [r["reward"] for r in old] == [g.episode_return for g in new]
-    with pytest.raises(ValueError, match="model or a search"):
-        run_search_games(None, env, states, 10)
 
 
 @pytest.mark.parametrize("stop_at", [1, 4, 9])

@@ -8,6 +8,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
+from sb3_r2.common.game_driver import play_games
 from sb3_r2.common.mcts import (
     BatchedMCTS,
     DeepCopySimulator,
@@ -18,7 +19,6 @@ from sb3_r2.common.mcts import (
 )
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.generator import generate
-from sb3_r2.r2zero.r2zero import run_search_games
 
 th.set_num_threads(1)
 
@@ -74,8 +74,8 @@ def test_plain_mcts_finds_optimum_of_tiny_instance(dim, seed):
     env.reset(options={"items": items})
     root = env.get_state()
     optimum = best_return(env, root)
-    res = run_search_games(None, env, [root], 300, search=plain_search(env, 1, seed))[0]
-    assert res["reward"] == pytest.approx(optimum)
+    game = play_games(plain_search(env, 1, seed), env, [root], n_simulations=300).games[0]
+    assert game.episode_return == pytest.approx(optimum)
 
 
 def test_tree_invariants_and_reuse():
@@ -192,8 +192,8 @@ def test_deepcopy_fallback_solves_chain():
     assert isinstance(sim, DeepCopySimulator)
     sim.reset(seed=0)
     search = plain_search(sim, 1, c_puct=1.0)
-    res = run_search_games(None, sim, [sim.get_state()], 200, search=search)[0]
-    assert tuple(res["actions"]) == env.target and res["reward"] == 1.0
+    game = play_games(search, sim, [sim.get_state()], n_simulations=200).games[0]
+    assert tuple(game.moves) == env.target and game.episode_return == 1.0
 
 
 def test_as_simulator_rejects_continuous_actions():

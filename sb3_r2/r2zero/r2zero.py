@@ -39,7 +39,7 @@ from sb3_r2.r2zero.config import DEFAULTS, R2ZeroConfig
 from sb3_r2.r2zero.game_replay import GameReplay
 from sb3_r2.r2zero.persistence import R2ZeroPersistence
 from sb3_r2.r2zero.policies import SetPolicy
-from sb3_r2.r2zero.solving import R2ZeroSolving, _result
+from sb3_r2.r2zero.solving import R2ZeroSolving
 
 __all__ = ["GameReplay", "R2Zero"]
 
@@ -445,24 +445,3 @@ class R2Zero(R2ZeroPersistence, R2ZeroSolving, BaseAlgorithm):
         self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         self.logger.dump(step=self.num_timesteps)
-
-
-def run_search_games(
-    model: R2Zero | None, sim: Any, states: list[Any], n_simulations: int, *, c_puct: float | None = None, search=None
-) -> list[dict[str, Any]]:
-    """Play games from ``states`` to the end in lockstep, each move the search's choice (a thin wrapper of
-    :func:`~sb3_r2.common.game_driver.play_games`, kept for its callers).
-
-    :param model: supplies the search (:meth:`R2Zero._make_search`; ignored when ``search`` is given).
-    :param sim: the simulator.
-    :param states: one start state per game.
-    :param n_simulations: simulations per move.
-    :param c_puct: PUCT constant override.
-    :param search: a ready search with at least ``len(states)`` trees (e.g. plain MCTS).
-    :return: per game ``{"reward", "actions", "info", "state"}`` (``state``: the final simulator state).
-    """
-    if search is None:
-        if model is None:
-            raise ValueError("run_search_games needs a model or a search")
-        search = model._make_search(sim, len(states), c_puct=c_puct)
-    return [_result(g) for g in play_games(search, sim, states, n_simulations=n_simulations).games]
