@@ -78,6 +78,29 @@ def test_plain_mcts_finds_optimum_of_tiny_instance(dim, seed):
     assert game.episode_return == pytest.approx(optimum)
 
 
+class FirstActionObservation(BinPackEnv):
+    """An env whose step observation allows only action 0 (``action_masks`` still lists every candidate)."""
+
+    def step(self, action):
+        ob, r, term, trunc, info = super().step(action)
+        return {**ob, "action_mask": np.arange(len(ob["action_mask"])) == 0}, r, term, trunc, info
+
+
+@pytest.mark.parametrize("one_tree_path", [True, False])
+def test_expansion_takes_the_mask_from_the_step_observation(one_tree_path):
+    """A new leaf's legal actions are the step observation's ``action_mask`` (no second ``action_masks`` call)."""
+    env = FirstActionObservation(dim=2, n_items=5)
+    env.reset(seed=2)
+    search = plain_search(env, 1, seed=2)
+    search.one_tree_path = one_tree_path
+    search.set_roots([0], [env.get_state()])
+    search.search([0], 30)
+    n = int(search.n_nodes[0])
+    live = ~search.terminal[0, 1:n]
+    assert live.sum() > 1 and (search.prior[0, 0] >= 0).sum() > 1  # the root: action_masks, every candidate
+    assert np.all(search.prior[0, 1:n][live, 0] >= 0) and np.all(search.prior[0, 1:n][live, 1:] == -1)
+
+
 def test_tree_invariants_and_reuse():
     env = BinPackEnv(dim=2, n_items=6)
     states = []

@@ -298,7 +298,7 @@ class BatchedMCTS(TreeStorage):
                 value = done_value
                 self.stats["env_s"] += time.perf_counter() - t0
             else:
-                mk = np.array(self.sim.action_masks(), dtype=bool)[None]
+                mk = np.array(_mask(ob, self.sim), dtype=bool)[None]
                 self.stats["env_s"] += time.perf_counter() - t0
                 t0 = time.perf_counter()
                 priors, v = self.evaluate([ob], [self.states[b][new_id]], returns[new_id : new_id + 1].copy(), mk)
@@ -363,7 +363,7 @@ class BatchedMCTS(TreeStorage):
             else:
                 pending.append(i)
                 obs.append(ob)
-                masks.append(self.sim.action_masks())
+                masks.append(_mask(ob, self.sim))
         self.stats["env_s"] += time.perf_counter() - t0
         if pending:
             pi = np.asarray(pending)
@@ -386,6 +386,14 @@ class BatchedMCTS(TreeStorage):
             self.value_sum[tb, nodes] += values[ok]
         self.stats["simulations"] += n
         self.stats["waves"] += 1
+
+
+def _mask(ob: Any, sim: SearchableEnv) -> Any:
+    """The legal actions after a step: the step's observation already carries them as ``action_mask`` (the
+    candidate-set envs); other simulators are asked (``action_masks``)."""
+    if type(ob) is dict and "action_mask" in ob:
+        return ob["action_mask"]
+    return sim.action_masks()
 
 
 def make_search(

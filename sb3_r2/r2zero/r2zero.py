@@ -229,7 +229,8 @@ class R2Zero(R2ZeroPersistence, R2ZeroSolving, BaseAlgorithm):
 
     def _network_evaluator(self):
         def evaluate(obs: list[Any], states: list[Any], returns: np.ndarray, masks: np.ndarray):
-            actions = np.stack([o["actions"] for o in obs])
+            # one tree (solve, a single game) evaluates one leaf per call: a view, not np.stack's copy
+            actions = obs[0]["actions"][None] if len(obs) == 1 else np.stack([o["actions"] for o in obs])
             return self.policy.evaluate_numpy(actions, masks)
 
         return evaluate
