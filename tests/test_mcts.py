@@ -8,6 +8,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
+from sb3_r2.common.game_driver import play_games
 from sb3_r2.common.mcts import (
     BatchedMCTS,
     DeepCopySimulator,
@@ -18,7 +19,6 @@ from sb3_r2.common.mcts import (
 )
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.generator import generate
-from sb3_r2.r2zero.r2zero import run_search_games
 
 th.set_num_threads(1)
 
@@ -74,8 +74,31 @@ def test_plain_mcts_finds_optimum_of_tiny_instance(dim, seed):
     env.reset(options={"items": items})
     root = env.get_state()
     optimum = best_return(env, root)
-    res = run_search_games(None, env, [root], 300, search=plain_search(env, 1, seed))[0]
-    assert res["reward"] == pytest.approx(optimum)
+    game = play_games(plain_search(env, 1, seed), env, [root], n_simulations=300).games[0]
+    assert game.episode_return == pytest.approx(optimum)
+
+
+class FirstActionObservation(BinPackEnv):
+    """An env whose step observation allows only action 0 (``action_masks`` still lists every candidate)."""
+
+    def step(self, action):
+        ob, r, term, trunc, info = super().step(action)
+        return {**ob, "action_mask": np.arange(len(ob["action_mask"])) == 0}, r, term, trunc, info
+
+
+@pytest.mark.parametrize("one_tree_path", [True, False])
+def test_expansion_takes_the_mask_from_the_step_observation(one_tree_path):
+    """A new leaf's legal actions are the step observation's ``action_mask`` (no second ``action_masks`` call)."""
+    env = FirstActionObservation(dim=2, n_items=5)
+    env.reset(seed=2)
+    search = plain_search(env, 1, seed=2)
+    search.one_tree_path = one_tree_path
+    search.set_roots([0], [env.get_state()])
+    search.search([0], 30)
+    n = int(search.n_nodes[0])
+    live = ~search.terminal[0, 1:n]
+    assert live.sum() > 1 and (search.prior[0, 0] >= 0).sum() > 1  # the root: action_masks, every candidate
+    assert np.all(search.prior[0, 1:n][live, 0] >= 0) and np.all(search.prior[0, 1:n][live, 1:] == -1)
 
 
 def test_tree_invariants_and_reuse():
@@ -192,8 +215,8 @@ def test_deepcopy_fallback_solves_chain():
     assert isinstance(sim, DeepCopySimulator)
     sim.reset(seed=0)
     search = plain_search(sim, 1, c_puct=1.0)
-    res = run_search_games(None, sim, [sim.get_state()], 200, search=search)[0]
-    assert tuple(res["actions"]) == env.target and res["reward"] == 1.0
+    game = play_games(search, sim, [sim.get_state()], n_simulations=200).games[0]
+    assert tuple(game.moves) == env.target and game.episode_return == 1.0
 
 
 def test_as_simulator_rejects_continuous_actions():
