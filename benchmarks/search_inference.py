@@ -95,26 +95,12 @@ def parse_arms(specs: list[str]) -> list[Arm]:
 
 
 def solve_options(arm: Arm, max_considered_actions: int, **kwargs: Any) -> Any:
-    """The :class:`~sb3_r2.baselines.SolveOptions` of ``arm``.
-
-    A PUCT arm names its search when this sb3_r2 knows the setting (a Gumbel-trained model would otherwise
-    search with Gumbel) and leaves it out otherwise (PUCT was then the only search).
-
-    :raises TypeError: a Gumbel arm, and ``SolveOptions`` has no ``search`` setting yet.
-    """
+    """The :class:`~sb3_r2.baselines.SolveOptions` of ``arm`` (the search named, so a Gumbel-trained model
+    still searches with PUCT in a PUCT arm)."""
     from sb3_r2.baselines import SolveOptions
 
-    search = {"search": arm.search, "max_considered_actions": max_considered_actions}
-    try:
-        return SolveOptions(simulations=arm.simulations, **kwargs, **search)
-    except TypeError:
-        if arm.search != "puct":
-            raise
-        return SolveOptions(simulations=arm.simulations, **kwargs)
-
-
-def missing_api_line(what: str, e: TypeError) -> str:
-    return f"{what}: not run: this sb3_r2 has no Gumbel search yet ({type(e).__name__}: {e})"
+    search = {"search": arm.search, "max_considered_actions": max_considered_actions if arm.search == "gumbel" else None}
+    return SolveOptions(simulations=arm.simulations, **kwargs, **search)
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
@@ -298,15 +284,6 @@ def main(argv: list[str] | None = None) -> int:
 
     csv_path = args.out_dir / "search_inference.csv"
     rows = read_rows(csv_path)
-    failed: list[str] = []
-    gumbel = [a for a in arms if a.search == "gumbel"]
-    if gumbel:
-        try:
-            solve_options(gumbel[0], args.max_considered_actions)
-        except TypeError as e:  # one line for them all, then the PUCT arms
-            failed.append(missing_api_line(", ".join(map(str, gumbel)), e))
-            print(failed[-1], file=sys.stderr)
-            arms = [a for a in arms if a.search != "gumbel"]
     current: dict[int, list[dict[str, Any]]] = {}
     for dim in args.dims:
         model = models.get(dim, default_model_path(dim))
@@ -329,15 +306,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{dim}D {arm.label}: done before, skipped")
                 current[dim].append(done)
                 continue
-            try:
-                opts = solve_options(arm, args.max_considered_actions, model=str(model))
-                result = run_arm(inst, arm, opts)
-            except TypeError as e:
-                if arm.search == "puct":
-                    raise
-                failed.append(f"{dim}D " + missing_api_line(arm.label, e))
-                print(failed[-1], file=sys.stderr)
-                continue
+            opts = solve_options(arm, args.max_considered_actions, model=str(model))
+            result = run_arm(inst, arm, opts)
             row = {**key, **result}
             rows.append(_fmt(row))
             current[dim].append(_fmt(row))
@@ -356,9 +326,6 @@ def main(argv: list[str] | None = None) -> int:
         print(plot(current, args.fig_dir / "search_inference.png"))
     if 3 in current:
         print(target_check(current[3]))
-    if failed:
-        print("not every arm was run (see above)", file=sys.stderr)
-        return 1
     return 0
 
 

@@ -46,7 +46,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _search_report import MEAN_KEYS, _cells, plot_curves, target_check  # noqa: E402
-from search_inference import REPO, Arm, markdown_table, missing_api_line, parse_arms, write_csv, write_text  # noqa: E402
+from search_inference import REPO, Arm, markdown_table, parse_arms, write_csv, write_text  # noqa: E402
 
 DEFAULT_ARMS = ["puct:32", "gumbel:8", "gumbel:16"]
 SUMMARY_COLUMNS = ["arm", "seed", "iterations", "games", "cpu_min", "wall_min", "r2_net", "r2_net_std", "r2", "r2_std"]
@@ -107,10 +107,7 @@ def check_same(record: dict[str, Any], settings: dict[str, Any], where: Path) ->
 
 
 def make_model(settings: dict[str, Any], env: Any) -> Any:
-    """R2Zero from scratch with the shipped models' self-play settings and the run's search.
-
-    :raises TypeError: a Gumbel run, and R2Zero has no ``search`` setting yet.
-    """
+    """R2Zero from scratch with the shipped models' self-play settings and the run's search."""
     from sb3_r2.r2zero import R2Zero
 
     base = dict(
@@ -125,19 +122,11 @@ def make_model(settings: dict[str, Any], env: Any) -> Any:
     search: dict[str, Any] = {"search": settings["search"]}
     if settings["search"] == "gumbel":
         search.update(max_considered_actions=settings["max_considered_actions"], gumbel_scale=settings["gumbel_scale"])
-    try:
-        return R2Zero("SetPolicy", env, **base, **search)
-    except TypeError:
-        if settings["search"] != "puct":
-            raise
-        return R2Zero("SetPolicy", env, **base)  # a version with PUCT only
+    return R2Zero("SetPolicy", env, **base, **search)
 
 
 def train_run(folder: Path, settings: dict[str, Any], *, verbose: bool = True) -> dict[str, Any]:
-    """Train (or resume, or skip when done) one run; see the module docstring for its files.
-
-    :raises TypeError: a Gumbel run without the Gumbel API.
-    """
+    """Train (or resume, or skip when done) one run; see the module docstring for its files."""
     import gymnasium as gym
 
     import sb3_r2  # noqa: F401  (registers the envs)
@@ -262,12 +251,7 @@ def _show(x: float | None, digits: int) -> str:
 
 def _solve_r2(model: Any, items: list[np.ndarray], search: str, simulations: int, m: int | None) -> list[dict[str, Any]]:
     kwargs = {"search": search} if m is None else {"search": search, "max_considered_actions": m}
-    try:
-        return model.solve(items, n_simulations=simulations, **kwargs)
-    except TypeError:
-        if search != "puct":
-            raise
-        return model.solve(items, n_simulations=simulations)  # a version with PUCT only
+    return model.solve(items, n_simulations=simulations, **kwargs)
 
 
 def _stats(r: np.ndarray) -> dict[str, float]:
@@ -326,13 +310,7 @@ def evaluate_run(folder: Path, record: dict[str, Any], settings: dict[str, Any],
 
 def one_run(args: argparse.Namespace, arm: Arm, seed: int) -> int:
     folder = args.out_dir / run_name(arm, seed)
-    try:
-        record = train_run(folder, run_settings(args, arm, seed))
-    except TypeError as e:
-        if arm.search == "puct":
-            raise
-        print(f"{run_name(arm, seed)}: " + missing_api_line(arm.label, e), file=sys.stderr)
-        return 1
+    record = train_run(folder, run_settings(args, arm, seed))
     evaluate_run(folder, record, eval_settings(args))
     return 0
 

@@ -219,6 +219,32 @@ def test_deepcopy_fallback_solves_chain():
     assert tuple(game.moves) == env.target and game.episode_return == 1.0
 
 
+class MaskedObsEnv(gym.Env):
+    """Dict observations carrying ``action_mask`` and no ``action_masks()`` method: only action 1 is ever legal."""
+
+    def __init__(self):
+        self.action_space = spaces.Discrete(3)
+        self.observation_space = spaces.Dict({"action_mask": spaces.MultiBinary(3)})
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return {"action_mask": np.array([0, 1, 0], np.int8)}, {}
+
+    def step(self, a):
+        assert a == 1, "an action outside the observation's mask was played"
+        self.t += 1
+        return {"action_mask": np.array([0, 1, 0], np.int8)}, 1.0, self.t == 3, False, {}
+
+
+def test_deepcopy_simulator_reads_the_observation_mask_at_roots_and_leaves():
+    sim = as_simulator(MaskedObsEnv())
+    sim.reset(seed=0)
+    assert sim.action_masks().tolist() == [False, True, False]
+    game = play_games(plain_search(sim, 1), sim, [sim.get_state()], n_simulations=10).games[0]
+    assert game.moves == [1, 1, 1]
+
+
 def test_as_simulator_rejects_continuous_actions():
     with pytest.raises(TypeError, match="Discrete"):
         as_simulator(gym.make("Pendulum-v1"))

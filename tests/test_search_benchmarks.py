@@ -3,22 +3,15 @@
 from __future__ import annotations
 
 import csv
-import dataclasses
 import importlib
 import importlib.util
-import inspect
 import json
 import sys
 from pathlib import Path
 
 import pytest
 
-from sb3_r2.baselines import SolveOptions
-from sb3_r2.r2zero import R2Zero
-
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-HAS_GUMBEL_SOLVE = "search" in {f.name for f in dataclasses.fields(SolveOptions)}
-HAS_GUMBEL_TRAIN = "search" in inspect.signature(R2Zero.__init__).parameters
 
 
 def _load(name: str):
@@ -62,7 +55,7 @@ def test_inference_target_check(gumbel, verdict):
 
 
 def test_search_inference_writes_rows_tables_and_resumes(tmp_path, capsys, monkeypatch):
-    second = "gumbel" if HAS_GUMBEL_SOLVE else "puct"
+    second = "gumbel"
     arms = ["puct:2", f"{second}:4"]
     argv = ["--dims", "2", "--count", "2", "--arms", *arms, "--out-dir", str(tmp_path), "--fig-dir", str(tmp_path)]
     assert inference.main(argv) == 0
@@ -83,16 +76,6 @@ def test_search_inference_writes_rows_tables_and_resumes(tmp_path, capsys, monke
     assert csv_path.read_bytes() == before
 
 
-@pytest.mark.skipif(HAS_GUMBEL_SOLVE, reason="the Gumbel solve API exists")
-def test_search_inference_gumbel_arms_without_the_api_fail_in_one_line(tmp_path, capsys):
-    argv = ["--dims", "2", "--count", "1", "--arms", "gumbel:2,4", "puct:2", "--out-dir", str(tmp_path), "--no-figure"]
-    assert inference.main(argv) == 1
-    err = capsys.readouterr().err.strip().splitlines()
-    assert err[0].startswith("gumbel:2, gumbel:4: not run: this sb3_r2 has no Gumbel search yet (TypeError")
-    assert len(err) == 2  # and the closing line
-    assert [r["search"] for r in csv.DictReader((tmp_path / "search_inference.csv").open())] == ["puct"]
-
-
 def _training_argv(tmp_path: Path, arms: list[str]) -> list[str]:
     tiny = ["--budget-min", "0.02", "--games-per-iteration", "2", "--parallel-games", "2", "--snapshot-every", "1"]
     out = ["--out-dir", str(tmp_path / "runs"), "--results-dir", str(tmp_path), "--fig-dir", str(tmp_path)]
@@ -100,7 +83,7 @@ def _training_argv(tmp_path: Path, arms: list[str]) -> list[str]:
 
 
 def test_search_training_runs_evaluates_summarises_and_resumes(tmp_path, capsys, monkeypatch):
-    arms = ["puct:2", "gumbel:2" if HAS_GUMBEL_TRAIN else "puct:3"]
+    arms = ["puct:2", "gumbel:2"]
     argv = _training_argv(tmp_path, arms)
     assert training.main(argv) == 0
     for name in ("puct-2-seed0", arms[1].replace(":", "-") + "-seed0"):
@@ -141,15 +124,6 @@ def test_search_training_refuses_a_finished_run_of_other_settings(tmp_path, caps
     (folder / "model.zip").write_bytes(b"")
     assert training.main(argv) == 2
     assert "belongs to a run with other settings: games_per_iteration 3 (now 2)" in capsys.readouterr().err
-
-
-@pytest.mark.skipif(HAS_GUMBEL_TRAIN, reason="the Gumbel training API exists")
-def test_search_training_gumbel_arm_without_the_api_fails_in_one_line(tmp_path, capsys):
-    argv = _training_argv(tmp_path, ["puct:2"])
-    assert training.main([*argv, "--arm", "gumbel:2", "--seed", "0"]) == 1
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "Gumbel-2: not run: this sb3_r2 has no Gumbel search yet (TypeError" in err[0]
-    assert not (tmp_path / "runs" / "gumbel-2-seed0").exists()
 
 
 def test_search_training_resumes_a_killed_run_from_its_checkpoint(tmp_path, capsys, monkeypatch):

@@ -68,9 +68,12 @@ class DeepCopySimulator:
 
     def action_masks(self) -> np.ndarray:
         fn = getattr(self.env, "action_masks", None) or getattr(getattr(self.env, "unwrapped", None), "action_masks", None)
-        if fn is None:
-            return np.ones(self.action_space.n, dtype=bool)
-        return np.asarray(fn(), dtype=bool)
+        if fn is not None:
+            return np.asarray(fn(), dtype=bool)
+        # the search reads a new leaf's mask from its observation (mcts._mask): the root must agree
+        if type(self._obs) is dict and "action_mask" in self._obs:
+            return np.asarray(self._obs["action_mask"], dtype=bool)
+        return np.ones(self.action_space.n, dtype=bool)
 
 
 def as_simulator(env: Any) -> SearchableEnv:
