@@ -27,9 +27,10 @@ __all__ = [
     "score",
 ]
 
-# TODO(issue 13): the measurement of Gumbel against PUCT on the shipped models (benchmarks/search_*.py) picks this
-#: simulations per move of ``sb3-r2 solve --search gumbel`` when ``--simulations`` is not given (PUCT's stay 300)
-GUMBEL_DEFAULT_SIMULATIONS = 32
+#: simulations per move of ``sb3-r2 solve --search gumbel`` when ``--simulations`` is not given (PUCT's stay 300).
+#: From ``benchmarks/search_inference.py`` (docs/search.md): with the shipped models Gumbel lost 0.01 to 0.03 mean
+#: reward to PUCT at 4 to 32 simulations and came within 0.003 (2D) or above PUCT-64 (3D) only at 64.
+GUMBEL_DEFAULT_SIMULATIONS = 64
 
 
 @dataclass
