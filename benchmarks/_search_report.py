@@ -39,8 +39,7 @@ def plot_curves(runs: list[dict[str, Any]], path: Path, budget_min: float) -> st
         return "figure skipped: matplotlib is not installed (pip install 'sb3-r2[plot]')"
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from sb3_r2.common.files import atomic_path
+    from search_inference import save_figure
 
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     labels = sorted({r["arm"].label for r in runs})
@@ -62,9 +61,4 @@ def plot_curves(runs: list[dict[str, Any]], path: Path, budget_min: float) -> st
     ax.set_xlim(0, max(budget_min, *(s["cpu_s"] / 60 for r in runs for s in r["record"]["snapshots"])) * 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    plt.close(fig)
-    return f"wrote {path}"
+    return save_figure(fig, path)

@@ -226,10 +226,17 @@ def plot(rows_by_dim: dict[int, list[dict[str, Any]]], path: Path) -> str:
         ax.set_title(f"{dim}D-10, shipped model")
         ax.grid(alpha=0.3)
         ax.legend()
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
+    return save_figure(fig, path)
+
+
+def save_figure(fig: Any, path: Path) -> str:
+    """Write ``fig`` as a PNG at ``path`` atomically and close it; the line to print."""
+    import matplotlib.pyplot as plt
+
     from sb3_r2.common.files import atomic_path
 
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)

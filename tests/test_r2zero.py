@@ -51,11 +51,20 @@ def greedy_rewards(model: R2Zero, n_items: int, seeds) -> np.ndarray:
     return np.array(out)
 
 
-def test_learning_improves_on_tiny_problem():
+@pytest.mark.parametrize(
+    "search",
+    [
+        {"n_simulations": 16},
+        # Gumbel AlphaZero (Danihelka et al. 2022) at half the simulations
+        {"search": "gumbel", "max_considered_actions": 4, "n_simulations": 8},
+    ],
+    ids=["puct", "gumbel"],
+)
+def test_learning_improves_on_tiny_problem(search):
     seeds = range(1000, 1040)
     model = tiny(
         5,
-        n_simulations=16,
+        **search,
         episodes_per_iteration=16,
         n_parallel_games=16,
         gradient_steps=20,

@@ -128,40 +128,6 @@ def test_solve_checks_its_search_arguments():
     assert default["actions"] == puct["actions"] and default["reward"] == puct["reward"]
 
 
-def greedy_rewards(model: R2Zero, n_items: int, seeds) -> np.ndarray:
-    """The network alone (masked argmax) on generated instances, as in test_r2zero.py."""
-    env = gym.make("sb3_r2:BinPack2D-v0", n_items=n_items)
-    out = []
-    for s in seeds:
-        obs, _ = env.reset(seed=s)
-        done, r = False, 0.0
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, r, done, _, _ = env.step(int(action))
-        out.append(r)
-    return np.array(out)
-
-
-def test_gumbel_learning_improves_on_tiny_problem():
-    """The PUCT learning test of test_r2zero.py, with Gumbel AlphaZero at half the simulations."""
-    seeds = range(1000, 1040)
-    model = tiny(
-        5,
-        search="gumbel",
-        max_considered_actions=4,
-        n_simulations=8,
-        episodes_per_iteration=16,
-        n_parallel_games=16,
-        gradient_steps=20,
-        batch_size=32,
-        policy_kwargs={"embed_dim": 32, "head_dim": 32},
-    )
-    before = greedy_rewards(model, 5, seeds).mean()
-    model.learn(16 * 5 * 12)
-    after = greedy_rewards(model, 5, seeds).mean()
-    assert after > before + 0.02, (before, after)
-
-
 # ---------------------------------------------------------------- command line
 
 
