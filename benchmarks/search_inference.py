@@ -36,8 +36,9 @@ from typing import Any
 
 import numpy as np
 
+from sb3_r2.common.selection import SEARCH_KINDS as SEARCHES
+
 REPO = Path(__file__).resolve().parents[1]
-SEARCHES = ("puct", "gumbel")
 DEFAULT_ARMS = ["puct:16,32,64,300", "gumbel:4,8,16,32,64"]
 #: the columns of the CSV; the first ones (up to ``mean_reward``) identify a measurement
 COLUMNS = [

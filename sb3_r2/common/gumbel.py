@@ -34,7 +34,6 @@ __all__ = [
     "gumbel_interior_selection",
     "gumbel_root_selection",
     "masked_logits",
-    "mixed_value",
     "policy_improvement",
     "score_considered",
     "sequence_of_considered_visits",
@@ -120,32 +119,18 @@ def _transform(
     return legal, logits, np.where(legal, cq, -np.inf), sigma
 
 
-def mixed_value(*, raw_value: np.ndarray, q: np.ndarray, child_visits: np.ndarray, prior: np.ndarray) -> np.ndarray:
-    """mctx's ``_compute_mixed_value``: ``(v + sum_b N(b) * sum_{visited a} P(a) q(a) / sum_{visited a} P(a)) / (1 + sum N)``,
+def completed_q(*, q: np.ndarray, child_visits: np.ndarray, prior: np.ndarray, raw_value: np.ndarray) -> np.ndarray:
+    """Children's Q with unvisited legal children completed by mctx's mixed value (``_complete_qvalues``,
+    ``_compute_mixed_value``): ``(v + sum_b N(b) * sum_{visited a} P(a) q(a) / sum_{visited a} P(a)) / (1 + sum N)``,
     an estimate of the node's value under its prior that uses the visited children's Q.
 
-    :param raw_value: ``(n,)`` the evaluator's value of the node.
     :param q: ``(n, K)`` children's Q (read only where visited).
     :param child_visits: ``(n, K)``.
     :param prior: ``(n, K)``, ``-1`` on illegal actions.
-    :return: ``(n,)`` float64.
-    """
-    n_sum = child_visits.sum(axis=1)
-    visited = child_visits > 0
-    p = np.where(visited, np.maximum(np.asarray(prior, dtype=np.float64), _TINY), 0.0)
-    p_sum = p.sum(axis=1)
-    weighted_q = np.where(visited, p * q, 0.0).sum(axis=1) / np.where(p_sum > 0, p_sum, 1.0)
-    return (np.asarray(raw_value, dtype=np.float64) + n_sum * weighted_q) / (n_sum + 1)
-
-
-def completed_q(*, q: np.ndarray, child_visits: np.ndarray, prior: np.ndarray, raw_value: np.ndarray) -> np.ndarray:
-    """Children's Q with unvisited legal children completed by :func:`mixed_value` (mctx ``_complete_qvalues``).
-
+    :param raw_value: ``(n,)`` the evaluator's value of the node.
     :return: ``(n, K)`` float64, ``-inf`` on illegal actions.
     """
-    v = mixed_value(raw_value=raw_value, q=q, child_visits=child_visits, prior=prior)
-    out = np.where(child_visits > 0, q, v[:, None])
-    return np.where(np.asarray(prior) >= 0, out, -np.inf)
+    return _transform(prior, q, child_visits, raw_value, 0.0, 1.0)[2]
 
 
 def sigma_q(

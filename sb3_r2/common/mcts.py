@@ -31,7 +31,7 @@ import numpy as np
 from sb3_r2.common.gumbel import completed_q, gumbel
 from sb3_r2.common.protocol import SearchableEnv
 from sb3_r2.common.ranked_reward import ranked_values
-from sb3_r2.common.selection import NodeStats, RootData, Selection, puct, visit_policy
+from sb3_r2.common.selection import SEARCH_KINDS, NodeStats, RootData, Selection, puct, visit_policy
 from sb3_r2.common.simulators import (
     DeepCopySimulator,
     LeafEvaluator,
@@ -56,9 +56,6 @@ __all__ = [
     "stepped_playout",
     "visit_policy",
 ]
-
-SEARCH_KINDS = ("puct", "gumbel")
-
 
 class SearchOutput(NamedTuple):
     """What :meth:`BatchedMCTS.search` returns, one row per searched tree (``K`` = ``n_actions``)."""
@@ -199,6 +196,14 @@ class BatchedMCTS(TreeStorage):
     def _root_data(self, rows: np.ndarray | slice) -> RootData:
         return RootData(self.root_gumbel[rows], self.root_considered[rows], self.schedule[rows], self.call_visits[rows])
 
+    def _select_root(self, s: NodeStats, trees: np.ndarray | slice) -> np.ndarray:
+        """The selection's root rule on the roots of ``trees`` (its interior rule when it has none); the actions
+        chosen count as this search call's visits (sequential halving's schedule)."""
+        sel = self.selection
+        a = sel.interior(s) if sel.root is None else sel.root(s, self._root_data(trees))
+        self.call_visits[trees, a] += 1
+        return a
+
     def _output(self, trees: np.ndarray) -> SearchOutput:
         s = self._gather(trees, np.zeros(len(trees), np.int64), self.root_prior[trees])
         policy, action = self.selection.summarize(s, self._root_data(trees))
@@ -275,11 +280,7 @@ class BatchedMCTS(TreeStorage):
                 prior, visits[ch], value_sum[ch], terminal[ch], returns, ch,
                 value_sum[node : node + 1], visits[node : node + 1], raw[node : node + 1],
             )  # fmt: skip
-            if node == 0:
-                a = int(sel.interior(s)[0] if sel.root is None else sel.root(s, self._root_data(slice(b, b + 1)))[0])
-                self.call_visits[b, a] += 1
-            else:
-                a = int(sel.interior(s)[0])
+            a = int(self._select_root(s, slice(b, b + 1))[0] if node == 0 else sel.interior(s)[0])
             nxt = int(ch[0, a])
             if nxt < 0:
                 break
@@ -327,9 +328,7 @@ class BatchedMCTS(TreeStorage):
             idx = ar[alive]
             tb, nd = trees[idx], node[idx]
             if depth == 0:  # every tree is at its root
-                s = self._gather(tb, nd, self.root_prior[tb])
-                a = self.selection.interior(s) if self.selection.root is None else self.selection.root(s, self._root_data(tb))
-                self.call_visits[tb, a] += 1
+                a = self._select_root(self._gather(tb, nd, self.root_prior[tb]), tb)
             else:
                 a = self.selection.interior(self._gather(tb, nd, self.prior[tb, nd]))
             nxt = self.children[tb, nd, a]

@@ -19,7 +19,20 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["NodeStats", "RootData", "RootInit", "Selection", "dirichlet_noise", "puct", "puct_selection", "visit_policy"]
+__all__ = [
+    "SEARCH_KINDS",
+    "NodeStats",
+    "RootData",
+    "RootInit",
+    "Selection",
+    "dirichlet_noise",
+    "puct",
+    "puct_selection",
+    "visit_policy",
+]
+
+#: the searches :func:`sb3_r2.common.mcts.make_search` builds (here, not in mcts: the CLI reads it without torch)
+SEARCH_KINDS = ("puct", "gumbel")
 
 _NEG = np.finfo(np.float64).min
 

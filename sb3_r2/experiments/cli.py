@@ -22,6 +22,7 @@ from sb3_r2.baselines import GUMBEL_DEFAULT_SIMULATIONS, METHODS, MissingDepende
 from sb3_r2.baselines.runner import model_path, partial_path, recording_interrupts, solve_to_file
 from sb3_r2.common.files import check_writable
 from sb3_r2.common.interrupts import STOP_SIGNALS, mark_command_process
+from sb3_r2.common.selection import SEARCH_KINDS
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.instances import MAX_ITEM_SIDE, InstanceFileError, InstanceSet, load_instances, save_instances
 from sb3_r2.experiments.argtypes import finite_non_negative_float, positive_int
@@ -79,7 +80,7 @@ def add_solve_options(
     )
     p.add_argument("--model", default=None, help="R2Zero model file (default: the shipped model for the env)")
     p.add_argument(
-        "--search", choices=("puct", "gumbel"), default=None, help="tree search of --method r2 (default: the model's)"
+        "--search", choices=SEARCH_KINDS, default=None, help="tree search of --method r2 (default: the model's)"
     )
     p.add_argument(
         "--max-considered-actions",
