@@ -29,7 +29,7 @@ import numpy as np
 import torch as th
 from torch import nn
 
-__all__ = ["NumpySetForward", "numpy_activation"]
+__all__ = ["NumpySetForward", "numpy_activation", "trimmed_width"]
 
 _Activation = Callable[[np.ndarray], None]  # applies the activation in place
 
@@ -89,6 +89,15 @@ def _cpu_float32(t: th.Tensor) -> bool:
 # cores are shared; torch's kernel keeps to th.get_num_threads(). Small products stay in numpy (no torch
 # dispatch, about 1 us against 5-10 us per call), larger ones go to torch.
 _NUMPY_MATMUL_MAX = 4 * 65536
+
+
+def trimmed_width(masks: np.ndarray) -> int:
+    """Candidate slots up to the batch's last valid one (at least 1): both forwards skip the padding after it.
+
+    :param masks: ``(B, K)`` valid candidates.
+    """
+    slots = np.flatnonzero(masks.any(axis=0))
+    return int(slots[-1]) + 1 if len(slots) else 1
 
 
 class _Linear(NamedTuple):
@@ -168,8 +177,7 @@ class NumpySetForward:
             return None
         n_enc = len(self._enc_act)
         b, k = masks.shape
-        slots = np.flatnonzero(masks.any(axis=0))
-        m = int(slots[-1]) + 1 if len(slots) else 1
+        m = trimmed_width(masks)
         mk = masks[:, :m] if masks.dtype == np.bool_ else masks[:, :m] > 0.5  # as SetNetwork.forward
         h = np.ascontiguousarray(actions[:, :m], dtype=np.float32).reshape(b * m, -1)
         for lin, act in zip(weights[:n_enc], self._enc_act):

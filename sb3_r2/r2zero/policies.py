@@ -26,7 +26,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_r2.r2zero.fast_forward import NumpySetForward
+from sb3_r2.r2zero.fast_forward import NumpySetForward, trimmed_width
 
 __all__ = ["MaskableSetPolicy", "SetNetwork", "SetPolicy", "candidate_space", "compatible_observation_space"]
 
@@ -216,8 +216,7 @@ class SetPolicy(BasePolicy):
     def _evaluate_torch(self, actions: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`evaluate_numpy` with the torch network (any device)."""
         k = masks.shape[1]
-        slots = np.flatnonzero(masks.any(axis=0))
-        m = int(slots[-1]) + 1 if len(slots) else 1
+        m = trimmed_width(masks)
         a = th.as_tensor(np.ascontiguousarray(actions[:, :m]), device=self.device)
         mk = th.as_tensor(np.ascontiguousarray(masks[:, :m]), device=self.device)
         logits, value = self.net(a, mk)

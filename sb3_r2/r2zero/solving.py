@@ -16,7 +16,6 @@ import numpy as np
 from sb3_r2.common.game_driver import GameRecord, play_games
 from sb3_r2.common.mcts import as_simulator
 from sb3_r2.common.random_state import torch_threads
-from sb3_r2.common.validation import int_at_least as _int_at_least
 from sb3_r2.r2zero.config import check_setting
 
 __all__ = ["R2ZeroSolving"]
@@ -67,7 +66,7 @@ class R2ZeroSolving:
         :return: per game ``{"reward", "actions", "info"}`` (plus ``"positions"``, ``"sizes"`` for items);
             a list for a list of instances.
         """
-        n_sim = self.n_simulations if n_simulations is None else _int_at_least(n_simulations, 1, "n_simulations")
+        n_sim = self.n_simulations if n_simulations is None else check_setting("n_simulations", n_simulations)
         kind = self.search if search is None else check_setting("search", search)
         m = (
             self.max_considered_actions
