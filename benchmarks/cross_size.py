@@ -62,7 +62,7 @@ def main() -> None:
             shipped = f"{SHIPPED_SIZE} (shipped)"
             pairs = [(shipped, models[shipped])] + ([(str(n), models[str(n)])] if str(n) in models else [])
             for name, path in pairs:
-                sols = solve_instances(inst, "r2", SolveOptions(model=path, simulations=args.simulations))
+                sols = solve_instances(inst, "r2", SolveOptions(model=path, simulations=args.simulations, rollout_mix=0.0))
                 r = np.array([s.reward for s in sols])
                 print(f"{args.dim}D-{n}, model {name}: {r.mean():.3f} (± {r.std():.3f}), optimal {np.mean(r >= 1 - 1e-9):.0%}")
 

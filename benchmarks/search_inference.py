@@ -101,7 +101,7 @@ def solve_options(arm: Arm, max_considered_actions: int, **kwargs: Any) -> Any:
     from sb3_r2.baselines import SolveOptions
 
     search = {"search": arm.search, "max_considered_actions": max_considered_actions if arm.search == "gumbel" else None}
-    return SolveOptions(simulations=arm.simulations, **kwargs, **search)
+    return SolveOptions(simulations=arm.simulations, rollout_mix=0.0, **kwargs, **search)
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:

@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         data = {"settings": {"instances": [args.n_items, args.side, args.count, args.seed]}, "arms": {}, "lockstep": {}}
     data.setdefault("cpu_s", {})
     inst = make_instances(3, args.n_items, args.count, args.seed, args.side)
-    base = SolveOptions(simulations=args.simulations, incumbent=False)  # the played path (the default before #16)
+    base = SolveOptions(simulations=args.simulations, incumbent=False, rollout_mix=0.0)  # the search before #16
     # untimed: the model file and the compiled kernels (env, ep) load once, before any arm is timed
     run(type(inst)(inst.dim, inst.items[:1], inst.ids[:1]), "r2", replace(base, simulations=2, rollout_mix=0.5))
 
@@ -180,7 +180,8 @@ def main(argv: list[str] | None = None) -> int:
         for trees in args.trees:
             if str(trees) in data["lockstep"]:
                 continue
-            res = run(lock, "r2", SolveOptions(simulations=args.lockstep_simulations, trees=trees, incumbent=False))
+            opts = SolveOptions(simulations=args.lockstep_simulations, trees=trees, incumbent=False, rollout_mix=0.0)
+            res = run(lock, "r2", opts)
             res.update(instances_per_cpu_s=1.0 / res["cpu_s"], instances_per_wall_s=1.0 / res["wall_s"])
             data["lockstep"][str(trees)] = res
             data["cpu_s"][f"lockstep {trees}"] = res["cpu_s"] * args.lockstep_count

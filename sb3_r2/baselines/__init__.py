@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -22,11 +22,15 @@ from sb3_r2.common.episodes import play
 __all__ = [
     "GUMBEL_DEFAULT_SIMULATIONS",
     "METHODS",
+    "MIXED_DEFAULT_SIMULATIONS",
+    "PAPER_SIMULATIONS",
     "PROBLEM_METHODS",
     "MissingDependencyError",
     "SolveOptions",
+    "R2_DEFAULT_ROLLOUT_MIX",
     "SolveResult",
     "get_method",
+    "method_defaults",
     "play",
     "score",
 ]
@@ -35,6 +39,15 @@ __all__ = [
 #: From ``benchmarks/search_inference.py`` (docs/search.md): with the shipped models Gumbel lost 0.01 to 0.03 mean
 #: reward to PUCT at 4 to 32 simulations and came within 0.003 (2D) or above PUCT-64 (3D) only at 64.
 GUMBEL_DEFAULT_SIMULATIONS = 64
+#: simulations per move of MCTS methods otherwise (the paper's sec. 5 setting)
+PAPER_SIMULATIONS = 300
+#: ``lambda`` of ``--method r2``'s leaf values on bin packing when ``--rollout-mix`` is not given: ep greedy roll-outs
+#: mixed into the network's value, with the incumbent (docs/search_levers.md). On 100 side-30 instances per cell it
+#: beat the paper's PUCT-300 without roll-outs in reward and time (docs/results.md, "Side 30").
+R2_DEFAULT_ROLLOUT_MIX = 0.5
+#: simulations per move of a search that mixes roll-outs, when ``--simulations`` is not given (a roll-out costs about as
+#: much as a network call, so 64 of them take about the time of PUCT-300's network calls or less)
+MIXED_DEFAULT_SIMULATIONS = 64
 
 
 @dataclass
@@ -44,7 +57,8 @@ class SolveOptions:
     :param time_limit: seconds per instance (solvers, portfolios), ``None`` for the method's default.
     :param workers: CPU workers (CP-SAT), ``None`` for all cores of this machine.
     :param seed: random seed (random play, MCTS roll-outs, multi-start orders).
-    :param simulations: MCTS simulations per move (``mcts``, ``r2``).
+    :param simulations: MCTS simulations per move (``mcts``, ``r2``); ``None``: the method's default
+        (:func:`method_defaults`).
     :param model: path of an R2Zero model (``r2``, ``r2-net``, ``r2-cpsat``); ``None``: the nearest shipped one.
     :param starts: number of starts of multi-start heuristics (``ep``).
     :param beam: beam width (``ep``).
@@ -56,7 +70,8 @@ class SolveOptions:
         2008) when it beats the played path; ``None``: on, the default (docs/search_levers.md); ``False``: the
         played path.
     :param rollout_mix: ``lambda`` of ``r2``'s leaf values ``(1 - lambda) v_net + lambda z_rollout`` with the ``ep``
-        greedy as roll-out (Silver et al. 2016); ``None``: ``0``, the network alone.
+        greedy as roll-out (Silver et al. 2016); ``None``: :data:`R2_DEFAULT_ROLLOUT_MIX` on bin packing, ``0`` (the
+        network alone) elsewhere.
     :param trees: ``r2`` solves this many instances of a file together in lockstep (one network call per
         simulation wave for all); the same packings, ``seconds`` is then the batch's time per instance; ``None``: 1.
     :param extra: method-specific options.
@@ -65,7 +80,7 @@ class SolveOptions:
     time_limit: float | None = None
     workers: int | None = None
     seed: int = 0
-    simulations: int = 300
+    simulations: int | None = None
     model: str | None = None
     starts: int = 1
     beam: int = 1
@@ -89,6 +104,31 @@ class SolveResult:
     positions: np.ndarray
     sizes: np.ndarray
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+#: methods whose search mixes ep roll-outs by default on bin packing (``r2-cpsat`` runs ``r2`` first)
+_MIXED_BY_DEFAULT = ("r2", "r2-cpsat")
+
+
+def method_defaults(method: str, opts: SolveOptions, problem: str = "binpack") -> SolveOptions:
+    """``opts`` with the settings left ``None`` that ``method`` reads filled in, so a solutions file's header and
+    the method see the same values: ``rollout_mix`` (:data:`R2_DEFAULT_ROLLOUT_MIX` for ``r2`` on bin packing, else
+    ``0``) and ``simulations`` (:data:`MIXED_DEFAULT_SIMULATIONS` with roll-outs, :data:`GUMBEL_DEFAULT_SIMULATIONS`
+    with ``search="gumbel"``, else :data:`PAPER_SIMULATIONS`). Settings already given are kept; so is ``opts``
+    itself when nothing is missing.
+    """
+    changes: dict[str, Any] = {}
+    mix = opts.rollout_mix
+    if mix is None and method in _MIXED_BY_DEFAULT and problem == "binpack":
+        mix = changes["rollout_mix"] = R2_DEFAULT_ROLLOUT_MIX
+    if opts.simulations is None:
+        if mix:
+            changes["simulations"] = MIXED_DEFAULT_SIMULATIONS
+        elif opts.search == "gumbel":
+            changes["simulations"] = GUMBEL_DEFAULT_SIMULATIONS
+        else:
+            changes["simulations"] = PAPER_SIMULATIONS
+    return replace(opts, **changes) if changes else opts
 
 
 def score(solution: Any) -> float:

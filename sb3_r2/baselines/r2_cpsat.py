@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from sb3_r2.baselines import SolveOptions, SolveResult, search_methods
+from sb3_r2.baselines import SolveOptions, SolveResult, method_defaults, search_methods
 from sb3_r2.envs.geometry import packing_cost
 
 __all__ = ["DEFAULT_TIME_LIMIT", "MIN_CPSAT_SECONDS", "solve"]
@@ -38,6 +38,7 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """
     from sb3_r2.baselines.cpsat import solve_cpsat  # here: ortools is optional, get_method reports it missing
 
+    opts = method_defaults("r2-cpsat", opts)
     total = DEFAULT_TIME_LIMIT if opts.time_limit is None else float(opts.time_limit)
     if not total > 0:
         raise ValueError(f"time_limit must be positive, got {opts.time_limit!r}")

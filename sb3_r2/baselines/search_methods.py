@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sb3_r2.baselines import SolveOptions, SolveResult
+from sb3_r2.baselines import SolveOptions, SolveResult, method_defaults
 from sb3_r2.common.game_driver import play_games
 from sb3_r2.common.mcts import make_search, random_rollout_evaluator
 from sb3_r2.common.random_state import torch_threads
@@ -39,13 +39,15 @@ def model_for(items: np.ndarray, dim: int, opts: SolveOptions, kind: str = "r2")
 
 def solve_r2(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """The search guided by the network, ``opts.simulations`` per move (``opts.search``: the model's by default;
-    ``opts.incumbent``, ``opts.rollout_mix``: the search-side levers of docs/search_levers.md)."""
+    ``opts.incumbent``, ``opts.rollout_mix``: the search-side levers of docs/search_levers.md; unset settings take
+    :func:`~sb3_r2.baselines.method_defaults`: ep roll-outs mixed in at ``lambda = 0.5``, 64 simulations)."""
     return solve_r2_batch([items], dim, opts)[0]
 
 
 def solve_r2_batch(items_list: list[np.ndarray], dim: int, opts: SolveOptions) -> list[SolveResult]:
     """:func:`solve_r2` of several instances searched together in lockstep (``R2Zero.solve``'s ``n_parallel``):
     the same packings as one at a time."""
+    opts = method_defaults("r2", opts)
     # one search per instance size: the env (and its candidate limit K) is sized for the largest set it holds
     sizes = [len(x) for x in items_list]
     out: list[dict] = [{}] * len(items_list)
@@ -62,7 +64,7 @@ def solve_r2_batch(items_list: list[np.ndarray], dim: int, opts: SolveOptions) -
                 max_considered_actions=opts.max_considered_actions,
                 n_parallel=len(group),
                 incumbent=opts.incumbent is not False,  # None: the default, on
-                rollout_mix=0.0 if opts.rollout_mix is None else opts.rollout_mix,
+                rollout_mix=opts.rollout_mix,
             )
         for k, res in zip(group, solved):
             out[k] = res
@@ -87,6 +89,7 @@ def solve_r2_net(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult
 
 def solve_mcts(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """Plain MCTS (appendix B): ``opts.simulations`` per move, uniform priors, one random roll-out each."""
+    opts = method_defaults("mcts", opts)
     env = BinPackEnv.sized_for(dim, len(items), support=opts.support)
     env.reset(options={"items": items})
     rng = np.random.default_rng(opts.seed)

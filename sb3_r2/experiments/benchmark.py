@@ -74,7 +74,7 @@ USES_CPSAT_WORKERS = {"cpsat", "ep-cpsat", "r2-cpsat"}
 TWO_D_ONLY = {"rectpack"}
 #: side of the generated instances: the paper's fig. 5 (total area 900, volume 27,000); ``--side 10`` for earlier runs
 DEFAULT_SIDE = 30
-FULL = dict(dims=[2, 3], sizes=[10, 20, 30, 50], count=100, simulations=300, time_limit="match-r2", train_budget=1200.0)
+FULL = dict(dims=[2, 3], sizes=[10, 20, 30, 50], count=100, simulations=None, time_limit="match-r2", train_budget=1200.0)
 QUICK = dict(dims=[2, 3], sizes=[10], count=5, simulations=32, time_limit="2", train_budget=0.0)
 
 

@@ -18,7 +18,16 @@ from typing import Any
 
 import numpy as np
 
-from sb3_r2.baselines import GUMBEL_DEFAULT_SIMULATIONS, PROBLEM_METHODS, MissingDependencyError, SolveOptions, score
+from sb3_r2.baselines import (
+    GUMBEL_DEFAULT_SIMULATIONS,
+    MIXED_DEFAULT_SIMULATIONS,
+    PAPER_SIMULATIONS,
+    PROBLEM_METHODS,
+    R2_DEFAULT_ROLLOUT_MIX,
+    MissingDependencyError,
+    SolveOptions,
+    score,
+)
 from sb3_r2.baselines.runner import (
     MODEL_METHODS,
     describe_model_choice,
@@ -90,8 +99,9 @@ def add_solve_options(
     p.add_argument(
         "--simulations",
         type=positive_int,
-        default=300,
-        help=f"MCTS simulations per move (default: 300; solve --search gumbel: {GUMBEL_DEFAULT_SIMULATIONS})",
+        default=None,
+        help=f"MCTS simulations per move (default: {PAPER_SIMULATIONS}; --search gumbel: {GUMBEL_DEFAULT_SIMULATIONS}; "
+        f"--method r2 on bin packing, which mixes roll-outs by default: {MIXED_DEFAULT_SIMULATIONS})",
     )
     p.add_argument("--model", default=None, help="R2Zero model file (default: the shipped model for the env)")
     p.add_argument(
@@ -117,7 +127,8 @@ def add_solve_options(
         type=_mix,
         default=None,
         metavar="LAMBDA",
-        help="--method r2: leaf value (1 - LAMBDA) v_net + LAMBDA z of an ep greedy roll-out (default: 0)",
+        help="--method r2: leaf value (1 - LAMBDA) v_net + LAMBDA z of an ep greedy roll-out (default: "
+        f"{R2_DEFAULT_ROLLOUT_MIX} on bin packing; 0: the network's value alone, the paper's search)",
     )
     p.add_argument(
         "--trees",
@@ -144,14 +155,11 @@ def add_solve_options(
 
 
 def options_from_args(args: argparse.Namespace) -> SolveOptions:
-    simulations = args.simulations
-    if simulations is None:  # solve's --simulations not given: the default of the search
-        simulations = GUMBEL_DEFAULT_SIMULATIONS if args.search == "gumbel" else 300
     return SolveOptions(
         time_limit=args.time_limit,
         workers=args.workers,
         seed=args.seed,
-        simulations=simulations,
+        simulations=args.simulations,  # None: the method's default (method_defaults)
         model=args.model,
         starts=args.starts,
         beam=args.beam,

@@ -11,7 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from sb3_r2.baselines import SolveOptions, get_method
+from sb3_r2.baselines import SolveOptions, get_method, method_defaults
 from sb3_r2.common.files import check_writable
 from sb3_r2.envs.tsp.instances import TSPInstanceSet, TSPSolution, save_tsp_solutions
 from sb3_r2.envs.tsp.tours import check_tour, tour_length
@@ -41,6 +41,7 @@ def solve_tsp_instances(
     """Run ``method`` on every instance (after one untimed warm-up solve of the first, so that loading a model or
     compiling does not count against the first instance)."""
     get_method(method, "tsp")
+    opts = method_defaults(method, opts, "tsp")
     if method not in ("ortools", "exact"):  # ortools would spend its whole time limit; exact may refuse the size
         first = instances.coords[0]
         get_method(method, "tsp")(first, replace(opts, simulations=min(opts.simulations, 2)))

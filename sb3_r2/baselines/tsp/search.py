@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sb3_r2.baselines import SolveOptions
+from sb3_r2.baselines import SolveOptions, method_defaults
 from sb3_r2.baselines.tsp import TSPResult
 from sb3_r2.common.game_driver import play_games
 from sb3_r2.common.mcts import make_search, random_rollout_evaluator
@@ -31,6 +31,7 @@ def _model(coords: np.ndarray, opts: SolveOptions):
 
 def solve_r2(coords: np.ndarray, opts: SolveOptions) -> TSPResult:
     """The search guided by the network, ``opts.simulations`` per move."""
+    opts = method_defaults("r2", opts, "tsp")
     model = _model(coords, opts)
     with torch_threads(1):
         res = model.solve(
@@ -58,6 +59,7 @@ def solve_r2_net(coords: np.ndarray, opts: SolveOptions) -> TSPResult:
 def solve_mcts(coords: np.ndarray, opts: SolveOptions) -> TSPResult:
     """Plain MCTS: ``opts.simulations`` per move, uniform priors, one random roll-out per simulation, values the
     raw return of ``TSPEnv(reward="nn_ratio")`` (minus the length over the nearest-neighbour tour's)."""
+    opts = method_defaults("mcts", opts, "tsp")
     env = TSPEnv(n_cities=len(coords), reward="nn_ratio")
     env.reset(options={"coords": coords})
     rng = np.random.default_rng(opts.seed)

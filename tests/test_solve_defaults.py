@@ -1,0 +1,83 @@
+"""The methods' defaults for settings left unset (:func:`sb3_r2.baselines.method_defaults`): ``--method r2`` on bin
+packing mixes ep roll-outs at ``lambda = 0.5`` with 64 simulations; everything else keeps the paper's 300."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sb3_r2.baselines import (
+    GUMBEL_DEFAULT_SIMULATIONS,
+    MIXED_DEFAULT_SIMULATIONS,
+    PAPER_SIMULATIONS,
+    R2_DEFAULT_ROLLOUT_MIX,
+    SolveOptions,
+    method_defaults,
+)
+from sb3_r2.baselines.search_methods import solve_r2
+from sb3_r2.envs.generator import generate
+from sb3_r2.experiments.cli import main
+
+
+@pytest.mark.parametrize(
+    "method, problem, given, mix, sims",
+    [
+        ("r2", "binpack", {}, R2_DEFAULT_ROLLOUT_MIX, MIXED_DEFAULT_SIMULATIONS),
+        ("r2-cpsat", "binpack", {}, R2_DEFAULT_ROLLOUT_MIX, MIXED_DEFAULT_SIMULATIONS),
+        ("r2", "binpack", {"rollout_mix": 0.0}, 0.0, PAPER_SIMULATIONS),
+        ("r2", "binpack", {"rollout_mix": 0.0, "search": "gumbel"}, 0.0, GUMBEL_DEFAULT_SIMULATIONS),
+        ("r2", "binpack", {"simulations": 300}, R2_DEFAULT_ROLLOUT_MIX, 300),
+        ("r2", "binpack", {"rollout_mix": 0.25, "simulations": 8}, 0.25, 8),
+        ("r2", "tsp", {}, None, PAPER_SIMULATIONS),
+        ("r2", "tsp", {"search": "gumbel"}, None, GUMBEL_DEFAULT_SIMULATIONS),
+        ("mcts", "binpack", {}, None, PAPER_SIMULATIONS),
+        ("ep", "binpack", {}, None, PAPER_SIMULATIONS),
+    ],
+)
+def test_unset_settings_take_the_method_default(method, problem, given, mix, sims):
+    opts = method_defaults(method, SolveOptions(**given), problem)
+    assert opts.rollout_mix == mix and opts.simulations == sims
+    assert method_defaults(method, opts, problem) is opts  # nothing left to fill: the same object
+
+
+def test_default_r2_is_the_mixed_search():
+    """``solve_r2`` with nothing set plays exactly the explicit ``lambda = 0.5``, 64-simulation search."""
+    items = generate(3, 8, 10, np.random.default_rng(3))
+    default = solve_r2(items, 3, SolveOptions())
+    explicit = solve_r2(items, 3, SolveOptions(rollout_mix=0.5, simulations=64))
+    paper = solve_r2(items, 3, SolveOptions(rollout_mix=0.0, simulations=64))
+    assert default.extra["simulations"] == 64
+    assert np.array_equal(default.positions, explicit.positions) and np.array_equal(default.sizes, explicit.sizes)
+    assert default.extra == explicit.extra
+    # the roll-outs change the search: its answer may come from one of them, never the plain search's
+    assert paper.extra.get("source") != "rollout"
+
+
+def test_solutions_file_header_names_the_defaults_and_resumes_explicitly(tmp_path, monkeypatch):
+    """A default run's partial file names ``rollout_mix`` 0.5 and 64 simulations, so the same run spelled out resumes
+    it (and a run of the paper's search is refused)."""
+    from sb3_r2.baselines import runner
+    from sb3_r2.envs import InstanceFileError, load_instances, load_solutions
+
+    inst, out = tmp_path / "inst.json", tmp_path / "sol.json"
+    assert main(["generate", "--dim", "2", "--n-items", "5", "--count", "2", "--seed", "1", "--out", str(inst)]) == 0
+    sets, real = load_instances(inst), runner._solve_one
+
+    def first_only(method, dim, opts, iid, items):
+        if iid != sets.ids[0]:
+            raise KeyboardInterrupt
+        return real(method, dim, opts, iid, items)
+
+    monkeypatch.setattr(runner, "_solve_one", first_only)
+    with pytest.raises(KeyboardInterrupt):
+        runner.solve_to_file(out, sets, "r2", SolveOptions())
+    header = json.loads(open(runner.partial_path(out)).readline())
+    assert header["run"]["options"]["rollout_mix"] == R2_DEFAULT_ROLLOUT_MIX
+    assert header["run"]["options"]["simulations"] == MIXED_DEFAULT_SIMULATIONS
+    monkeypatch.setattr(runner, "_solve_one", real)
+    with pytest.raises(InstanceFileError):
+        runner.solve_to_file(out, sets, "r2", SolveOptions(rollout_mix=0.0))
+    _, kept = runner.solve_to_file(out, sets, "r2", SolveOptions(rollout_mix=0.5, simulations=64))
+    assert kept == 1 and len(load_solutions(out)[2]) == 2
