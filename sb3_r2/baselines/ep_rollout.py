@@ -6,20 +6,281 @@ outcome, Silver et al. 2016, with ``ep``'s greedy as the fast roll-out policy).
 :func:`~sb3_r2.baselines.extreme_points.ep_pack` would have made them), then places the unplaced items in
 ``ep``'s first order (decreasing volume) at their cheapest extreme point, exactly as the greedy (``beam = 1``)
 does. Its moves are ``ep``'s, not the env's candidates, so a completion need not be a path of the env; it is a
-feasible packing all the same (the same kernels as ``--method ep``). :class:`EpRollout` runs it on a batch of
-leaves and keeps the best completion per instance, a candidate for the incumbent answer.
+feasible packing all the same (the rules of ``--method ep``'s kernels). One numba kernel does the whole completion
+(:func:`_complete_kernel`), 4x (3D-50) to 6x (2D-30) faster than the loop over ``ep``'s kernels it replaced
+(``benchmarks/bench_rollout.py``), with the same packings (``tests/test_ep_rollout.py`` keeps that loop as the
+reference). :class:`EpRollout` runs it on a batch of leaves and keeps the best completion per instance, a candidate
+for the incumbent answer.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import numba as nb
 import numpy as np
 
-from sb3_r2.baselines.extreme_points import _keys, _moves_kernel, _points_kernel
-from sb3_r2.envs.geometry import bin_cost, from_internal, orientations
+from sb3_r2.baselines.extreme_points import _inside
+from sb3_r2.envs.geometry import bin_cost, from_internal
 
 __all__ = ["EpRollout", "ep_complete", "ep_rollout_for"]
+
+
+@nb.njit(cache=True, nogil=True)
+def _add_points(lo, hi, p, eps, n_e, new):  # pragma: no cover - compiled
+    """:func:`~sb3_r2.baselines.extreme_points._points_kernel` in place: update the ``n_e`` points in the buffer
+    ``eps`` after the item in row ``p - 1`` was placed (rows ``0..p-1`` of ``lo``/``hi`` are the packing); return the
+    new count. ``new`` is scratch of shape ``(d (d - 1), d)``. Same points in the same order as the kernel, so that the
+    moves come in the same order and ties go the same way."""
+    d = lo.shape[1]
+    k = p - 1
+    n_new = 0
+    for a in range(d):
+        for b in range(d):
+            if b == a:
+                continue
+            for c in range(d):
+                new[n_new, c] = lo[k, c]
+            new[n_new, a] = hi[k, a]
+            land = 0
+            for j in range(p):
+                if hi[j, b] <= new[n_new, b] and hi[j, b] > land:
+                    hit = True
+                    for c in range(d):
+                        if c != b and not (lo[j, c] <= new[n_new, c] and new[n_new, c] < hi[j, c]):
+                            hit = False
+                            break
+                    if hit:
+                        land = hi[j, b]
+            new[n_new, b] = land
+            n_new += 1
+    m = 0
+    for i in range(n_e):  # compacting forwards: row m <= i is free
+        if not _inside(lo, hi, k, eps[i]):
+            for c in range(d):
+                eps[m, c] = eps[i, c]
+            m += 1
+    for i in range(n_new):
+        dead = False
+        for j in range(p):
+            if _inside(lo, hi, j, new[i]):
+                dead = True
+                break
+        for q in range(m):
+            if dead:
+                break
+            same = True
+            for c in range(d):
+                if eps[q, c] != new[i, c]:
+                    same = False
+                    break
+            dead = same
+        if not dead:
+            for c in range(d):
+                eps[m, c] = new[i, c]
+            m += 1
+    return m
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _cost(ext, d):  # pragma: no cover - compiled
+    # bin_cost's float64 arithmetic in its order of operations, so that equal costs tie exactly as there
+    if d == 2:
+        return float(ext[0]) + float(ext[1])
+    e0, e1, e2 = float(ext[0]), float(ext[1]), float(ext[2])
+    return e0 * e1 + e1 * e2 + e0 * e2
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _beats(c, z, top, point, r, e, best_cost, best_pos, best_top, best_r, best_e, g):  # pragma: no cover - compiled
+    """Whether the move at ``point`` (fallen to ``z``), orientation ``r``, ``e``-th point, has a smaller key than
+    the best: ``_keys`` (bin cost, bottom, top, the other coordinates from axis ``g - 1`` down), then orientation,
+    then point, i.e. the first of the stable ``np.lexsort`` over moves generated point by point."""
+    if c != best_cost:
+        return c < best_cost
+    if z != best_pos[g]:
+        return z < best_pos[g]
+    if top != best_top:
+        return top < best_top
+    for a in range(g - 1, -1, -1):
+        if point[a] != best_pos[a]:
+            return point[a] < best_pos[a]
+    if r != best_r:
+        return r < best_r
+    return e < best_e
+
+
+@nb.njit(cache=True, nogil=True)
+def _permutations(d):  # pragma: no cover - compiled
+    """The permutations of ``range(d)`` in lexicographic order, as ``itertools.permutations`` gives them."""
+    n_perm = 1
+    for i in range(2, d + 1):
+        n_perm *= i
+    out = np.empty((n_perm, d), np.int64)
+    cur = np.arange(d)
+    for q in range(n_perm):
+        out[q] = cur
+        # next permutation: the longest non-increasing tail, swap its predecessor with the tail's next larger, reverse
+        i = d - 2
+        while i >= 0 and cur[i] >= cur[i + 1]:
+            i -= 1
+        if i < 0:
+            break
+        j = d - 1
+        while cur[j] <= cur[i]:
+            j -= 1
+        cur[i], cur[j] = cur[j], cur[i]
+        cur[i + 1 :] = cur[i + 1 :][::-1].copy()
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _complete_kernel(todo, lo0, hi0, support):  # pragma: no cover - compiled
+    """Corners and sizes of the items ``todo`` (rows in placement order) placed by the greedy after the placed prefix
+    ``lo0``/``hi0`` (rows in placement order): the whole of the former Python loop over ``_moves_kernel``,
+    ``_keys``, ``np.lexsort`` and ``_points_kernel``, with the same result.
+
+    Per item, the move kept is the least of ``_keys`` (bin cost, bottom, top, the other coordinates from the
+    next-to-last axis down), then orientation index, then point index: the first row of the stable ``np.lexsort``
+    over the moves in their (point, orientation) order. That key is total, so the moves may be visited in any
+    order (:func:`_beats`), and the best is kept without materialising them. A move whose key at the floor (a lower
+    bound of its key: the fall only lowers an item, and the bin cost is monotone in the extents) cannot beat the
+    best is skipped before its fall is computed, a fall that stops above the best's bottom ends as soon as it
+    cannot win, and the overlap and support checks run only for moves that would win.
+    """
+    p0, d = lo0.shape
+    g = d - 1
+    n_t = todo.shape[0]
+    lo = np.empty((p0 + n_t, d), np.int64)
+    hi = np.empty((p0 + n_t, d), np.int64)
+    ext = np.zeros(d, np.int64)
+    for k in range(p0):
+        for a in range(d):
+            lo[k, a] = lo0[k, a]
+            hi[k, a] = hi0[k, a]
+            ext[a] = max(ext[a], hi0[k, a])
+    # every placement adds d (d - 1) points at most
+    eps = np.zeros((1 + (p0 + n_t) * d * (d - 1), d), np.int64)
+    new = np.empty((d * (d - 1), d), np.int64)
+    n_e = 1
+    for k in range(1, p0 + 1):  # the points the greedy would hold after the prefix's placements
+        n_e = _add_points(lo, hi, k, eps, n_e, new)
+    perms = _permutations(d)
+    orient = np.empty((perms.shape[0], d), np.int64)
+    foot = np.empty(p0 + n_t, np.bool_)
+    bound = np.empty(eps.shape[0] * perms.shape[0], np.float64)
+    trial = np.empty(d, np.int64)
+    best_pos = np.empty(d, np.int64)
+    out_pos = np.empty((n_t, d), np.int64)
+    out_size = np.empty((n_t, d), np.int64)
+    p = p0
+    for t in range(n_t):
+        r_n = 0  # orientations(): distinct rotations, first occurrence in permutation order
+        for q in range(perms.shape[0]):
+            for a in range(d):
+                orient[r_n, a] = todo[t, perms[q, a]]
+            dup = False
+            for r in range(r_n):
+                same = True
+                for a in range(d):
+                    if orient[r, a] != orient[r_n, a]:
+                        same = False
+                        break
+                if same:
+                    dup = True
+                    break
+            if not dup:
+                r_n += 1
+        # the lower bound of every move's bin cost (the fall only lowers an item and the cost is monotone in the
+        # extents); moves of the least bound go first, those on the floor first of all, so that a good move found
+        # early prunes most of the others
+        n_c = n_e * r_n
+        least = np.inf
+        for e in range(n_e):
+            for r in range(r_n):
+                for a in range(g):
+                    trial[a] = max(ext[a], eps[e, a] + orient[r, a])
+                trial[g] = max(ext[g], orient[r, g])
+                bound[e * r_n + r] = _cost(trial, d)
+                least = min(least, bound[e * r_n + r])
+        found = False
+        best_cost, best_r, best_e, best_top = 0.0, 0, 0, 0
+        for q in range(3 * n_c):
+            m = q % n_c
+            e, r = m // r_n, m % r_n
+            phase = 2 if bound[m] != least else (0 if eps[e, g] == 0 else 1)
+            if phase != q // n_c:
+                continue
+            if found:
+                # the key at the floor is a lower bound of the move's key, component by component
+                if bound[m] > best_cost:
+                    continue
+                if bound[m] == best_cost and not _beats(
+                    best_cost, 0, orient[r, g], eps[e], r, e, best_cost, best_pos, best_top, best_r, best_e, g
+                ):
+                    continue
+            # a cost that cannot beat the best's: a fall that stops higher than the best's loses
+            tight = found and bound[m] == best_cost
+            # fall from the point onto the highest top below it (footprints overlap on open intervals)
+            z = 0
+            lost = False
+            for j in range(p):
+                f = True
+                for a in range(g):
+                    if not (lo[j, a] < eps[e, a] + orient[r, a] and eps[e, a] < hi[j, a]):
+                        f = False
+                        break
+                foot[j] = f
+                if f and hi[j, g] <= eps[e, g] and hi[j, g] > z:
+                    z = hi[j, g]
+                    if tight and z > best_pos[g]:
+                        lost = True
+                        break
+            if lost:
+                continue
+            for a in range(g):
+                trial[a] = max(ext[a], eps[e, a] + orient[r, a])
+            trial[g] = max(ext[g], z + orient[r, g])
+            c = _cost(trial, d)
+            if found and not _beats(c, z, z + orient[r, g], eps[e], r, e, best_cost, best_pos, best_top, best_r, best_e, g):
+                continue
+            ok = True
+            for j in range(p):
+                if foot[j] and lo[j, g] < z + orient[r, g] and hi[j, g] > z:
+                    ok = False
+                    break
+            if ok and support and z > 0:
+                ok = False
+                for j in range(p):
+                    if hi[j, g] == z:
+                        inside = True
+                        for a in range(g):
+                            c2 = 2 * eps[e, a] + orient[r, a]
+                            if c2 < 2 * lo[j, a] or c2 > 2 * hi[j, a]:
+                                inside = False
+                                break
+                        if inside:
+                            ok = True
+                            break
+            if ok:
+                found = True
+                best_cost, best_r, best_e, best_top = c, r, e, z + orient[r, g]
+                for a in range(g):
+                    best_pos[a] = eps[e, a]
+                best_pos[g] = z
+        if not found:  # as ep_pack: beyond every item on the floor is always legal
+            best_pos[:] = 0
+            best_pos[0] = ext[0]
+            best_r = 0
+        for a in range(d):
+            lo[p, a] = best_pos[a]
+            hi[p, a] = best_pos[a] + orient[best_r, a]
+            ext[a] = max(ext[a], hi[p, a])
+            out_pos[t, a] = best_pos[a]
+            out_size[t, a] = orient[best_r, a]
+        p += 1
+        n_e = _add_points(lo, hi, p, eps, n_e, new)
+    return out_pos, out_size
 
 
 def ep_complete(items: np.ndarray, pos: np.ndarray, size: np.ndarray, placed: np.ndarray, *, support: bool = True):
@@ -36,33 +297,18 @@ def ep_complete(items: np.ndarray, pos: np.ndarray, size: np.ndarray, placed: np
     n, d = items.shape
     placed = np.asarray(placed, dtype=np.int64)
     lo = np.ascontiguousarray(np.asarray(pos, dtype=np.int64)[placed])
-    hi = lo + np.asarray(size, dtype=np.int64)[placed]
-    eps = np.zeros((1, d), np.int64)
-    for k in range(1, len(placed) + 1):  # the points the greedy would hold after these placements
-        eps = _points_kernel(lo[:k], hi[:k], eps)
-    ext = hi.max(axis=0) if len(placed) else np.zeros(d, np.int64)
-    rest = np.setdiff1d(np.arange(n), placed)
+    sz = np.ascontiguousarray(np.asarray(size, dtype=np.int64)[placed])
+    free = np.ones(n, np.bool_)
+    free[placed] = False
+    rest = np.flatnonzero(free)  # np.setdiff1d(np.arange(n), placed), without its sort: 40 us of a 100 us roll-out
     vol = np.prod(items[rest], axis=1).astype(np.float64)
     srt = -np.sort(-items[rest], axis=1)
     rest = rest[np.lexsort((rest, -srt[:, 0], -vol))]  # ep's first start: decreasing volume, then longest side
     out_pos = np.empty((n, d), np.int64)
     out_size = np.empty((n, d), np.int64)
-    out_pos[placed], out_size[placed] = lo, hi - lo
-    for i in rest:
-        orient = orientations(items[i])
-        mp, o_idx = _moves_kernel(lo, hi, eps, orient, support)
-        if len(mp) == 0:  # as ep_pack: beyond every item on the floor is always legal
-            mp = np.zeros((1, d), np.int64)
-            mp[0, 0] = ext[0]
-            o_idx = np.zeros(1, np.int64)
-        keys = _keys(mp, orient[o_idx], ext)
-        j = int(np.lexsort([o_idx, *keys[::-1]])[0])
-        p, s = mp[j], orient[o_idx[j]]
-        lo = np.vstack([lo, p[None]])
-        hi = np.vstack([hi, (p + s)[None]])
-        ext = np.maximum(ext, p + s)
-        eps = _points_kernel(lo, hi, eps)
-        out_pos[i], out_size[i] = p, s
+    out_pos[placed], out_size[placed] = lo, sz
+    if len(rest):
+        out_pos[rest], out_size[rest] = _complete_kernel(np.ascontiguousarray(items[rest]), lo, lo + sz, bool(support))
     return out_pos, out_size
 
 
