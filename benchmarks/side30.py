@@ -4,10 +4,13 @@ Cells 3D-10/20/30/50 and 2D-20/30/50 (``--cells``), ``--count`` instances each (
 generator and seeds (:func:`sb3_r2.experiments.benchmark.test_set` at side 30: the same sets as
 ``sb3-r2 benchmark``, and the first ``k`` instances of a 100-instance set are its ``k``-instance set). Methods:
 
-- ``r2``: ``sb3-r2 solve --method r2`` with its defaults (300 simulations, the model's search, the shipped model
-  nearest to the cell, or ``--model-dir``'s);
-- ``r2-mix``: ``r2`` with ``--rollout-mix 0.5 --simulations 64`` (ep roll-outs mixed into the leaf values; the
-  incumbent is on in both, docs/search_levers.md);
+- ``r2``: ``sb3-r2 solve --method r2`` with its defaults (ep roll-outs mixed into the leaf values at
+  ``lambda = 0.5``, 64 simulations, the incumbent, the model's PUCT search; docs/search_levers.md), with the shipped
+  model nearest to the cell, or ``--model-dir``'s;
+- ``r2-mix``: ``r2`` with ``--rollout-mix 0.5 --simulations 64`` spelled out (the default since the 100-instance run;
+  the name of the 20-instance runs before it); not run unless named;
+- ``r2-paper``: ``r2 --rollout-mix 0``: the paper's search, 300 simulations, the network's values alone (and the
+  incumbent); not run unless named (44 s per 3D-50 instance);
 - ``r2-net``: the same network alone, over the env's full candidate set;
 - ``ep-16x16``: ``ep --starts 16 --beam 16``;
 - ``ep-time``: ep given R2's (``--reference``'s) mean seconds per instance on the cell (:mod:`sb3_r2.baselines.ep_timed`);
@@ -49,9 +52,8 @@ CELLS = ["3d-10", "3d-20", "3d-30", "3d-50", "2d-20", "2d-30", "2d-50"]
 #: label -> (method, options over SolveOptions(), whether it gets R2's time)
 METHODS: dict[str, tuple[str, dict, bool]] = {
     "r2": ("r2", {}, False),
-    # the levers of docs/search_levers.md: ep roll-outs mixed into the leaf values (lambda 0.5), with the incumbent;
-    # 64 simulations, as roll-outs cost about as much as the network
     "r2-mix": ("r2", {"rollout_mix": 0.5, "simulations": 64}, False),
+    "r2-paper": ("r2", {"rollout_mix": 0.0}, False),
     "r2-net": ("r2-net", {}, False),
     "ep-16x16": ("ep", {"starts": 16, "beam": 16}, False),
     "ep-time": ("ep-time", {"starts": 16, "beam": 16}, True),
@@ -60,6 +62,8 @@ METHODS: dict[str, tuple[str, dict, bool]] = {
     "rectpack": ("rectpack", {}, False),
 }
 TWO_D_ONLY = {"rectpack"}
+#: run only when named in --methods
+NOT_BY_DEFAULT = ("r2-mix", "r2-paper")
 
 
 def _cell(name: str) -> tuple[int, int]:
@@ -198,7 +202,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="results folder (instances/, solutions/, results.csv, side30.md)")
     p.add_argument("--count", type=int, default=100, help="instances per cell (default: 100)")
     p.add_argument("--cells", type=_cell, nargs="+", default=[_cell(c) for c in CELLS], help="e.g. 3d-20 2d-30")
-    p.add_argument("--methods", nargs="+", choices=list(METHODS), default=list(METHODS), help="in this order")
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        choices=list(METHODS),
+        default=[m for m in METHODS if m not in NOT_BY_DEFAULT],
+        help=f"in this order (default: all but {', '.join(NOT_BY_DEFAULT)})",
+    )
     p.add_argument(
         "--reference", choices=list(METHODS), default="r2", help="the method whose time the timed methods get and whose "
         "wins are counted (default: r2)"
