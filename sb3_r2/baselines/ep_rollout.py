@@ -20,66 +20,10 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from sb3_r2.baselines.extreme_points import _inside
+from sb3_r2.baselines.extreme_points import _add_points
 from sb3_r2.envs.geometry import bin_cost, from_internal
 
 __all__ = ["EpRollout", "ep_complete", "ep_rollout_for"]
-
-
-@nb.njit(cache=True, nogil=True)
-def _add_points(lo, hi, p, eps, n_e, new):  # pragma: no cover - compiled
-    """:func:`~sb3_r2.baselines.extreme_points._points_kernel` in place: update the ``n_e`` points in the buffer
-    ``eps`` after the item in row ``p - 1`` was placed (rows ``0..p-1`` of ``lo``/``hi`` are the packing); return the
-    new count. ``new`` is scratch of shape ``(d (d - 1), d)``. Same points in the same order as the kernel, so that the
-    moves come in the same order and ties go the same way."""
-    d = lo.shape[1]
-    k = p - 1
-    n_new = 0
-    for a in range(d):
-        for b in range(d):
-            if b == a:
-                continue
-            for c in range(d):
-                new[n_new, c] = lo[k, c]
-            new[n_new, a] = hi[k, a]
-            land = 0
-            for j in range(p):
-                if hi[j, b] <= new[n_new, b] and hi[j, b] > land:
-                    hit = True
-                    for c in range(d):
-                        if c != b and not (lo[j, c] <= new[n_new, c] and new[n_new, c] < hi[j, c]):
-                            hit = False
-                            break
-                    if hit:
-                        land = hi[j, b]
-            new[n_new, b] = land
-            n_new += 1
-    m = 0
-    for i in range(n_e):  # compacting forwards: row m <= i is free
-        if not _inside(lo, hi, k, eps[i]):
-            for c in range(d):
-                eps[m, c] = eps[i, c]
-            m += 1
-    for i in range(n_new):
-        dead = False
-        for j in range(p):
-            if _inside(lo, hi, j, new[i]):
-                dead = True
-                break
-        for q in range(m):
-            if dead:
-                break
-            same = True
-            for c in range(d):
-                if eps[q, c] != new[i, c]:
-                    same = False
-                    break
-            dead = same
-        if not dead:
-            for c in range(d):
-                eps[m, c] = new[i, c]
-            m += 1
-    return m
 
 
 @nb.njit(cache=True, nogil=True, inline="always")

@@ -122,14 +122,26 @@ def _moves_kernel(lo, hi, eps, orient, support):  # pragma: no cover - compiled
 def _points_kernel(lo, hi, eps):  # pragma: no cover - compiled
     """Extreme points after the item in the last row of ``lo``/``hi`` was placed."""
     p, d = lo.shape
-    k = p - 1
     new = np.empty((d * (d - 1), d), np.int64)
+    out = np.empty((eps.shape[0] + d * (d - 1), d), np.int64)
+    out[: eps.shape[0]] = eps
+    m = _add_points(lo, hi, p, out, eps.shape[0], new)
+    return out[:m].copy()
+
+
+@nb.njit(cache=True, nogil=True)
+def _add_points(lo, hi, p, eps, n_e, new):  # pragma: no cover - compiled
+    """:func:`_points_kernel` in place (the roll-out kernel's form): update the ``n_e`` points in the buffer
+    ``eps`` after the item in row ``p - 1`` was placed (rows ``0..p-1`` of ``lo``/``hi`` are the packing); return the
+    new count. ``new`` is scratch of shape ``(d (d - 1), d)``. Same points in the same order as the kernel, so that the
+    moves come in the same order and ties go the same way."""
+    d = lo.shape[1]
+    k = p - 1
     n_new = 0
     for a in range(d):
         for b in range(d):
             if b == a:
                 continue
-            # the far corner of item k along a, moved towards 0 along b until it meets a face or the wall
             for c in range(d):
                 new[n_new, c] = lo[k, c]
             new[n_new, a] = hi[k, a]
@@ -145,13 +157,11 @@ def _points_kernel(lo, hi, eps):  # pragma: no cover - compiled
                         land = hi[j, b]
             new[n_new, b] = land
             n_new += 1
-    out = np.empty((eps.shape[0] + n_new, d), np.int64)
     m = 0
-    # old points were checked against every item but k; a point inside an item (half-open) only
-    # gives overlapping moves
-    for i in range(eps.shape[0]):
+    for i in range(n_e):  # compacting forwards: row m <= i is free
         if not _inside(lo, hi, k, eps[i]):
-            out[m] = eps[i]
+            for c in range(d):
+                eps[m, c] = eps[i, c]
             m += 1
     for i in range(n_new):
         dead = False
@@ -164,14 +174,16 @@ def _points_kernel(lo, hi, eps):  # pragma: no cover - compiled
                 break
             same = True
             for c in range(d):
-                if out[q, c] != new[i, c]:
+                if eps[q, c] != new[i, c]:
                     same = False
                     break
             dead = same
         if not dead:
-            out[m] = new[i]
+            for c in range(d):
+                eps[m, c] = new[i, c]
             m += 1
-    return out[:m].copy()
+    return m
+
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
