@@ -1,5 +1,6 @@
 """The methods' defaults for settings left unset (:func:`sb3_r2.baselines.method_defaults`): ``--method r2`` on bin
-packing mixes ep roll-outs at ``lambda = 0.5`` with 64 simulations; everything else keeps the paper's 300."""
+packing mixes ep roll-outs at ``lambda = 0.5`` with 64 simulations in 3D and 128 in 2D; everything else keeps the paper's
+300."""
 
 from __future__ import annotations
 
@@ -22,24 +23,26 @@ from sb3_r2.experiments.cli import main
 
 
 @pytest.mark.parametrize(
-    "method, problem, given, mix, sims",
+    "method, problem, dim, given, mix, sims",
     [
-        ("r2", "binpack", {}, R2_DEFAULT_ROLLOUT_MIX, MIXED_DEFAULT_SIMULATIONS),
-        ("r2-cpsat", "binpack", {}, R2_DEFAULT_ROLLOUT_MIX, MIXED_DEFAULT_SIMULATIONS),
-        ("r2", "binpack", {"rollout_mix": 0.0}, 0.0, PAPER_SIMULATIONS),
-        ("r2", "binpack", {"rollout_mix": 0.0, "search": "gumbel"}, 0.0, GUMBEL_DEFAULT_SIMULATIONS),
-        ("r2", "binpack", {"simulations": 300}, R2_DEFAULT_ROLLOUT_MIX, 300),
-        ("r2", "binpack", {"rollout_mix": 0.25, "simulations": 8}, 0.25, 8),
-        ("r2", "tsp", {}, None, PAPER_SIMULATIONS),
-        ("r2", "tsp", {"search": "gumbel"}, None, GUMBEL_DEFAULT_SIMULATIONS),
-        ("mcts", "binpack", {}, None, PAPER_SIMULATIONS),
-        ("ep", "binpack", {}, None, PAPER_SIMULATIONS),
+        ("r2", "binpack", 3, {}, R2_DEFAULT_ROLLOUT_MIX, 64),
+        ("r2", "binpack", 2, {}, R2_DEFAULT_ROLLOUT_MIX, 128),
+        ("r2-cpsat", "binpack", 3, {}, R2_DEFAULT_ROLLOUT_MIX, 64),
+        ("r2", "binpack", 2, {"rollout_mix": 0.0}, 0.0, PAPER_SIMULATIONS),
+        ("r2", "binpack", 3, {"rollout_mix": 0.0, "search": "gumbel"}, 0.0, GUMBEL_DEFAULT_SIMULATIONS),
+        ("r2", "binpack", 3, {"simulations": 300}, R2_DEFAULT_ROLLOUT_MIX, 300),
+        ("r2", "binpack", 2, {"rollout_mix": 0.25, "simulations": 8}, 0.25, 8),
+        ("r2", "tsp", 2, {}, None, PAPER_SIMULATIONS),
+        ("r2", "tsp", 2, {"search": "gumbel"}, None, GUMBEL_DEFAULT_SIMULATIONS),
+        ("mcts", "binpack", 2, {}, None, PAPER_SIMULATIONS),
+        ("ep", "binpack", 3, {}, None, PAPER_SIMULATIONS),
     ],
 )
-def test_unset_settings_take_the_method_default(method, problem, given, mix, sims):
-    opts = method_defaults(method, SolveOptions(**given), problem)
+def test_unset_settings_take_the_method_default(method, problem, dim, given, mix, sims):
+    opts = method_defaults(method, SolveOptions(**given), problem, dim=dim)
     assert opts.rollout_mix == mix and opts.simulations == sims
-    assert method_defaults(method, opts, problem) is opts  # nothing left to fill: the same object
+    assert method_defaults(method, opts, problem, dim=dim) is opts  # nothing left to fill: the same object
+    assert MIXED_DEFAULT_SIMULATIONS == {2: 128, 3: 64}
 
 
 def test_default_r2_is_the_mixed_search():
@@ -56,8 +59,8 @@ def test_default_r2_is_the_mixed_search():
 
 
 def test_solutions_file_header_names_the_defaults_and_resumes_explicitly(tmp_path, monkeypatch):
-    """A default run's partial file names ``rollout_mix`` 0.5 and 64 simulations, so the same run spelled out resumes
-    it (and a run of the paper's search is refused)."""
+    """A default 2D run's partial file names ``rollout_mix`` 0.5 and 128 simulations, so the same run spelled out
+    resumes it (and a run of the paper's search is refused)."""
     from sb3_r2.baselines import runner
     from sb3_r2.envs import InstanceFileError, load_instances, load_solutions
 
@@ -75,9 +78,9 @@ def test_solutions_file_header_names_the_defaults_and_resumes_explicitly(tmp_pat
         runner.solve_to_file(out, sets, "r2", SolveOptions())
     header = json.loads(open(runner.partial_path(out)).readline())
     assert header["run"]["options"]["rollout_mix"] == R2_DEFAULT_ROLLOUT_MIX
-    assert header["run"]["options"]["simulations"] == MIXED_DEFAULT_SIMULATIONS
+    assert header["run"]["options"]["simulations"] == MIXED_DEFAULT_SIMULATIONS[2]
     monkeypatch.setattr(runner, "_solve_one", real)
     with pytest.raises(InstanceFileError):
         runner.solve_to_file(out, sets, "r2", SolveOptions(rollout_mix=0.0))
-    _, kept = runner.solve_to_file(out, sets, "r2", SolveOptions(rollout_mix=0.5, simulations=64))
+    _, kept = runner.solve_to_file(out, sets, "r2", SolveOptions(rollout_mix=0.5, simulations=128))
     assert kept == 1 and len(load_solutions(out)[2]) == 2

@@ -45,9 +45,11 @@ PAPER_SIMULATIONS = 300
 #: mixed into the network's value, with the incumbent (docs/search_levers.md). On 100 side-30 instances per cell it
 #: beat the paper's PUCT-300 without roll-outs in reward and time (docs/results.md, "Side 30").
 R2_DEFAULT_ROLLOUT_MIX = 0.5
-#: simulations per move of a search that mixes roll-outs, when ``--simulations`` is not given (a roll-out costs about as
-#: much as a network call, so 64 of them take about the time of PUCT-300's network calls or less)
-MIXED_DEFAULT_SIMULATIONS = 64
+#: simulations per move of a search that mixes roll-outs, by dimension, when ``--simulations`` is not given. 3D: 64,
+#: which keeps a 50-item side-30 instance within 10 s on one core. 2D: 128, whose roll-outs cost a fifth of 3D's: at 64
+#: it ended 3 of 30 side-30 2D-30 instances one unit above the rectpack portfolio (0.9831 against 0.9836), at 128 it was
+#: level (0.9836, 1 win and 1 loss), on a validation set (seed 1) apart from the benchmark's (docs/results.md)
+MIXED_DEFAULT_SIMULATIONS = {2: 128, 3: 64}
 
 
 @dataclass
@@ -110,12 +112,14 @@ class SolveResult:
 _MIXED_BY_DEFAULT = ("r2", "r2-cpsat")
 
 
-def method_defaults(method: str, opts: SolveOptions, problem: str = "binpack") -> SolveOptions:
+def method_defaults(method: str, opts: SolveOptions, problem: str = "binpack", dim: int = 3) -> SolveOptions:
     """``opts`` with the settings left ``None`` that ``method`` reads filled in, so a solutions file's header and
     the method see the same values: ``rollout_mix`` (:data:`R2_DEFAULT_ROLLOUT_MIX` for ``r2`` on bin packing, else
-    ``0``) and ``simulations`` (:data:`MIXED_DEFAULT_SIMULATIONS` with roll-outs, :data:`GUMBEL_DEFAULT_SIMULATIONS`
-    with ``search="gumbel"``, else :data:`PAPER_SIMULATIONS`). Settings already given are kept; so is ``opts``
-    itself when nothing is missing.
+    ``0``) and ``simulations`` (:data:`MIXED_DEFAULT_SIMULATIONS` of ``dim`` with roll-outs,
+    :data:`GUMBEL_DEFAULT_SIMULATIONS` with ``search="gumbel"``, else :data:`PAPER_SIMULATIONS`). Settings already
+    given are kept; so is ``opts`` itself when nothing is missing.
+
+    :param dim: the instances' dimension (bin packing: 2 or 3).
     """
     changes: dict[str, Any] = {}
     mix = opts.rollout_mix
@@ -123,7 +127,7 @@ def method_defaults(method: str, opts: SolveOptions, problem: str = "binpack") -
         mix = changes["rollout_mix"] = R2_DEFAULT_ROLLOUT_MIX
     if opts.simulations is None:
         if mix:
-            changes["simulations"] = MIXED_DEFAULT_SIMULATIONS
+            changes["simulations"] = MIXED_DEFAULT_SIMULATIONS[2 if dim == 2 else 3]
         elif opts.search == "gumbel":
             changes["simulations"] = GUMBEL_DEFAULT_SIMULATIONS
         else:

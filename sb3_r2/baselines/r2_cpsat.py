@@ -38,7 +38,7 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """
     from sb3_r2.baselines.cpsat import solve_cpsat  # here: ortools is optional, get_method reports it missing
 
-    opts = method_defaults("r2-cpsat", opts)
+    opts = method_defaults("r2-cpsat", opts, dim=dim)
     total = DEFAULT_TIME_LIMIT if opts.time_limit is None else float(opts.time_limit)
     if not total > 0:
         raise ValueError(f"time_limit must be positive, got {opts.time_limit!r}")

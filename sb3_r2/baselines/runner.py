@@ -153,7 +153,7 @@ def _warm_up(method: str, dim: int, opts: SolveOptions) -> None:
     """Solve a two-item instance, untimed and discarded, so that the first timed instance of a process does not
     pay for loading a model file or compiling the env's kernels (the model is cached per process)."""
     items = np.ones((2, dim), dtype=np.int64)
-    opts = method_defaults(method, opts)
+    opts = method_defaults(method, opts, dim=dim)
     get_method(method)(items, dim, replace(opts, simulations=min(opts.simulations, 4)))
 
 
@@ -388,7 +388,8 @@ def solve_to_file(
     check_writable(part)
     # trust_pickle only lets a file load: like jobs, it does not change the packings
     # trees (lockstep batches) gives the same packings, like jobs
-    opts = method_defaults(method, opts)  # the header names the settings the method plays with, defaults included
+    # the header names the settings the method plays with, defaults included
+    opts = method_defaults(method, opts, dim=instances.dim)
     options = {k: v for k, v in asdict(opts).items() if k not in ("trust_pickle", "trees")}
     for k in ("search", "max_considered_actions", "incumbent", "rollout_mix"):  # unset: a header from before them
         if options[k] is None:

@@ -40,14 +40,15 @@ def model_for(items: np.ndarray, dim: int, opts: SolveOptions, kind: str = "r2")
 def solve_r2(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """The search guided by the network, ``opts.simulations`` per move (``opts.search``: the model's by default;
     ``opts.incumbent``, ``opts.rollout_mix``: the search-side levers of docs/search_levers.md; unset settings take
-    :func:`~sb3_r2.baselines.method_defaults`: ep roll-outs mixed in at ``lambda = 0.5``, 64 simulations)."""
+    :func:`~sb3_r2.baselines.method_defaults`: ep roll-outs mixed in at ``lambda = 0.5``, 64 simulations in 3D and
+    128 in 2D)."""
     return solve_r2_batch([items], dim, opts)[0]
 
 
 def solve_r2_batch(items_list: list[np.ndarray], dim: int, opts: SolveOptions) -> list[SolveResult]:
     """:func:`solve_r2` of several instances searched together in lockstep (``R2Zero.solve``'s ``n_parallel``):
     the same packings as one at a time."""
-    opts = method_defaults("r2", opts)
+    opts = method_defaults("r2", opts, dim=dim)
     # one search per instance size: the env (and its candidate limit K) is sized for the largest set it holds
     sizes = [len(x) for x in items_list]
     out: list[dict] = [{}] * len(items_list)
@@ -89,7 +90,7 @@ def solve_r2_net(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult
 
 def solve_mcts(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """Plain MCTS (appendix B): ``opts.simulations`` per move, uniform priors, one random roll-out each."""
-    opts = method_defaults("mcts", opts)
+    opts = method_defaults("mcts", opts, dim=dim)
     env = BinPackEnv.sized_for(dim, len(items), support=opts.support)
     env.reset(options={"items": items})
     rng = np.random.default_rng(opts.seed)

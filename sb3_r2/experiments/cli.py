@@ -101,7 +101,8 @@ def add_solve_options(
         type=positive_int,
         default=None,
         help=f"MCTS simulations per move (default: {PAPER_SIMULATIONS}; --search gumbel: {GUMBEL_DEFAULT_SIMULATIONS}; "
-        f"--method r2 on bin packing, which mixes roll-outs by default: {MIXED_DEFAULT_SIMULATIONS})",
+        f"--method r2 on bin packing, which mixes roll-outs by default: {MIXED_DEFAULT_SIMULATIONS[3]} in 3D, "
+        f"{MIXED_DEFAULT_SIMULATIONS[2]} in 2D)",
     )
     p.add_argument("--model", default=None, help="R2Zero model file (default: the shipped model for the env)")
     p.add_argument(
