@@ -15,6 +15,7 @@ generator and seeds (:func:`sb3_r2.experiments.benchmark.test_set` at side 30: t
 - ``ep-16x16``: ``ep --starts 16 --beam 16``;
 - ``ep-time``: ep given R2's (``--reference``'s) mean seconds per instance on the cell (:mod:`sb3_r2.baselines.ep_timed`);
 - ``cpsat-time``: CP-SAT given R2's mean seconds per instance (``--workers``, default 1: one core, as R2);
+- ``cpsat-10s``: CP-SAT given 10 s per instance (``--workers``), a reference beyond R2's time; not run unless named;
 - ``lego``; ``rectpack`` (2D only): the rectpack portfolio with its default 2 s.
 
 Each (cell, method) is one solutions file ``DIR/solutions/{d}d_{n}_{method}.json`` written by
@@ -58,12 +59,13 @@ METHODS: dict[str, tuple[str, dict, bool]] = {
     "ep-16x16": ("ep", {"starts": 16, "beam": 16}, False),
     "ep-time": ("ep-time", {"starts": 16, "beam": 16}, True),
     "cpsat-time": ("cpsat", {}, True),
+    "cpsat-10s": ("cpsat", {"time_limit": 10.0}, False),
     "lego": ("lego", {}, False),
     "rectpack": ("rectpack", {}, False),
 }
 TWO_D_ONLY = {"rectpack"}
 #: run only when named in --methods
-NOT_BY_DEFAULT = ("r2-mix", "r2-paper")
+NOT_BY_DEFAULT = ("r2-mix", "r2-paper", "cpsat-10s")
 
 
 def _cell(name: str) -> tuple[int, int]:
