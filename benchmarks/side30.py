@@ -1,6 +1,6 @@
 """The paper's test setting (fig. 5): side 30, i.e. total area 900 / volume 27,000, every method, resumable.
 
-Cells 3D-10/20/30/50 and 2D-20/30/50 (``--cells``), ``--count`` instances each (default 100) from the benchmark's
+Cells 3D-10/20/30/50 and 2D-10/20/30/50 (``--cells``), ``--count`` instances each (default 100) from the benchmark's
 generator and seeds (:func:`sb3_r2.experiments.benchmark.test_set` at side 30: the same sets as
 ``sb3-r2 benchmark``, and the first ``k`` instances of a 100-instance set are its ``k``-instance set). Methods:
 
@@ -49,7 +49,7 @@ from sb3_r2.experiments.benchmark import test_set
 from sb3_r2.experiments.figures import box_plot, packing_pictures
 
 SIDE = 30
-CELLS = ["3d-10", "3d-20", "3d-30", "3d-50", "2d-20", "2d-30", "2d-50"]
+CELLS = ["3d-10", "3d-20", "3d-30", "3d-50", "2d-10", "2d-20", "2d-30", "2d-50"]
 #: label -> (method, options over SolveOptions(), whether it gets R2's time)
 METHODS: dict[str, tuple[str, dict, bool]] = {
     "r2": ("r2", {}, False),
