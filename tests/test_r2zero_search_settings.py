@@ -161,16 +161,21 @@ def test_solve_rejects_bad_search_values(flags, capsys):
 @pytest.mark.parametrize(
     "flags,expected",
     [
-        ([], (300, None, None)),
-        (["--search", "puct"], (300, "puct", None)),
-        (["--search", "gumbel"], (GUMBEL_DEFAULT_SIMULATIONS, "gumbel", None)),
+        ([], (64, None, None)),  # the mixed search's 3D default
+        (["--search", "puct"], (64, "puct", None)),
+        (["--rollout-mix", "0"], (300, None, None)),  # the paper's search
+        (["--rollout-mix", "0", "--search", "gumbel"], (GUMBEL_DEFAULT_SIMULATIONS, "gumbel", None)),
         (["--search", "gumbel", "--simulations", "7", "--max-considered-actions", "3"], (7, "gumbel", 3)),
         (["--simulations", "9"], (9, None, None)),
     ],
 )
 def test_solve_options_from_the_flags(flags, expected):
+    from sb3_r2.baselines import method_defaults
+
     args = cli.build_parser().parse_args(_solve_args("--method", "r2", *flags))
-    opts = cli.options_from_args(args)
+    given = cli.options_from_args(args)
+    assert given.simulations == (None if "--simulations" not in flags else int(flags[flags.index("--simulations") + 1]))
+    opts = method_defaults("r2", given, dim=3)  # unset settings are filled where the method runs
     assert (opts.simulations, opts.search, opts.max_considered_actions) == expected
 
 
