@@ -188,8 +188,8 @@ def _complete_kernel(todo, lo0, hi0, support):  # pragma: no cover - compiled
             c = _cost(trial, d)
             if found and not _beats(c, z, z + orient[r, g], eps[e], r, e, best_cost, best_pos, best_top, best_r, best_e, g):
                 continue
-            # the legality check of extreme_points._moves_kernel, written out: a shared inlined helper made this
-            # kernel 10-20% slower (benchmarks/bench_rollout.py)
+            # the legality check of extreme_points._moves_kernel, written out: a shared inlined numba helper made this
+            # kernel 8% slower (3D-50 side 30: 1.00 against 0.92 ms per roll-out, benchmarks/bench_rollout.py)
             ok = True
             for j in range(p):
                 if foot[j] and lo[j, g] < z + orient[r, g] and hi[j, g] > z:

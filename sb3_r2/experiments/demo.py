@@ -76,12 +76,12 @@ def run(args: argparse.Namespace) -> int:
     runs += [
         (f"plain MCTS ({args.simulations} sims)", "mcts", opts),
         ("r2-net (this run)", "r2-net", replace(opts, model=model_path)),
-        (f"r2 (this run, {args.simulations} sims)", "r2", replace(opts, model=model_path)),
+        (f"r2 (this run, {args.simulations} sims, ep roll-outs)", "r2", replace(opts, model=model_path)),
     ]
     try:
         default_model_path(args.dim)
         if args.n_items == 10:
-            runs.append((f"r2 (shipped model, {args.simulations} sims)", "r2", opts))
+            runs.append((f"r2 (shipped model, {args.simulations} sims, ep roll-outs)", "r2", opts))
     except FileNotFoundError:
         pass
     if importlib.util.find_spec("ortools"):
