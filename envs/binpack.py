@@ -30,7 +30,7 @@ from sb3_r2.envs.geometry import (
 )
 from sb3_r2.envs.instances import InstanceSet, load_instances, parse_items
 from sb3_r2.envs.spaces import MaskedDiscrete
-from sb3_r2.envs.state import BinPackState, StateChecks, _Instance, _is_int, instance_index
+from sb3_r2.envs.state import BinPackState, StateChecks, _Instance, _is_int, action_index, instance_index
 
 __all__ = [
     "ILLEGAL_ACTIONS",
@@ -368,13 +368,7 @@ class BinPackEnv(StateChecks, gym.Env):
         s = self._s
         if s is None:
             raise RuntimeError("call reset() before step()")
-        try:
-            a = int(action)
-            ok = a == action
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            raise ValueError(f"action must be an integer index, got {action!r}")
+        a = action_index(action)
         if s.t >= len(s.inst.items) or self._ended_illegally:
             why = "an illegal action ended it" if self._ended_illegally else "all items placed"
             raise ValueError(f"the episode is over ({why}); call reset()")

@@ -19,6 +19,20 @@ def _is_int(x: Any) -> bool:
     return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
 
 
+def action_index(action: Any, what: str = "index") -> int:
+    """``action`` as an ``int``: an integer, or anything ``int()`` takes that equals its ``int`` (``3.0``, a numpy
+    scalar or one-element array); otherwise a one-line ``ValueError`` naming ``what`` the action indexes. Shared by the
+    bin-packing and TSP envs' ``step``."""
+    try:
+        a = int(action)
+        ok = a == action
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"action must be an integer {what}, got {action!r}")
+    return a
+
+
 def instance_index(options: dict[str, Any], count: int, cursor: int) -> int:
     """The index, in an env's instance set of ``count``, of the instance a ``reset`` plays: ``options["instance"]``
     (checked), else the next in turn after ``cursor``. Shared by the bin-packing and TSP envs."""

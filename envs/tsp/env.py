@@ -19,7 +19,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_r2.envs.binpack import MaskedDiscrete
-from sb3_r2.envs.state import instance_index
+from sb3_r2.envs.state import action_index, instance_index
 from sb3_r2.envs.tsp.features import ACTION_FEATURES, CITY_FEATURES, FEATURE_BOUND, city_features
 from sb3_r2.envs.tsp.instances import TSPInstanceSet, load_tsp_instances
 from sb3_r2.envs.tsp.state import TSPInstance, TSPState, _is_int, check_state
@@ -216,13 +216,7 @@ class TSPEnv(gym.Env):
         s = self._s
         if s is None:
             raise RuntimeError("call reset() before step()")
-        try:
-            a = int(action)
-            ok = a == action
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            raise ValueError(f"action must be an integer city index, got {action!r}")
+        a = action_index(action, "city index")
         n = len(s.visited)
         if s.t >= n:
             raise ValueError("the episode is over (the tour is closed); call reset()")

@@ -23,7 +23,7 @@ from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.r2zero.inference import greedy_packing, load_model
 from sb3_r2.r2zero.model_info import instance_side
 
-__all__ = ["PLAIN_MCTS_C_PUCT", "model_for", "solve_mcts", "solve_r2", "solve_r2_batch", "solve_r2_net"]
+__all__ = ["PLAIN_MCTS_C_PUCT", "model_for", "play_plain_mcts", "solve_mcts", "solve_r2", "solve_r2_batch", "solve_r2_net"]
 
 #: PUCT constant of the plain MCTS baseline (its values are raw rewards in (0, 1], not ±1).
 PLAIN_MCTS_C_PUCT = 0.5
@@ -88,25 +88,35 @@ def solve_r2_net(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult
     return SolveResult(pos, size)
 
 
+def play_plain_mcts(env, rollout_env, opts: SolveOptions, c_puct: float):
+    """One game of plain MCTS (appendix B) from ``env``'s current state: uniform priors, one random roll-out per
+    simulation in ``rollout_env`` (a second env of the same kind), values the raw MDP return (no network, no
+    ranking), ``opts.simulations`` per move (``opts.extra["c_puct"]`` overrides ``c_puct``), roll-outs drawn from
+    ``opts.seed``. Shared by the bin-packing and TSP ``mcts`` methods.
+
+    :return: the played game's :class:`~sb3_r2.common.game_driver.GameRecord`.
+    """
+    rng = np.random.default_rng(opts.seed)
+    identity = lambda r: np.asarray(r, dtype=np.float64)  # noqa: E731
+    search = make_search(
+        env,
+        random_rollout_evaluator(rollout_env, identity, rng),
+        identity,
+        n_trees=1,
+        n_actions=env.action_space.n,
+        c_puct=float(opts.extra.get("c_puct", c_puct)),
+        dirichlet_fraction=0.0,
+        rng=rng,
+    )
+    return play_games(search, env, [env.get_state()], n_simulations=opts.simulations).games[0]
+
+
 def solve_mcts(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """Plain MCTS (appendix B): ``opts.simulations`` per move, uniform priors, one random roll-out each."""
     opts = method_defaults("mcts", opts, dim=dim)
     env = BinPackEnv.sized_for(dim, len(items), support=opts.support)
     env.reset(options={"items": items})
-    rng = np.random.default_rng(opts.seed)
-    rollout_env = BinPackEnv.sized_for(dim, len(items), support=opts.support)
-    evaluate = random_rollout_evaluator(rollout_env, lambda r: np.asarray(r, dtype=np.float64), rng)
-    search = make_search(
-        env,
-        evaluate,
-        lambda r: np.asarray(r, dtype=np.float64),
-        n_trees=1,
-        n_actions=env.action_space.n,
-        c_puct=float(opts.extra.get("c_puct", PLAIN_MCTS_C_PUCT)),
-        dirichlet_fraction=0.0,
-        rng=rng,
-    )
-    game = play_games(search, env, [env.get_state()], n_simulations=opts.simulations).games[0]
+    game = play_plain_mcts(env, BinPackEnv.sized_for(dim, len(items), support=opts.support), opts, PLAIN_MCTS_C_PUCT)
     env.set_state(game.state)
     pos, size = env.packing()
     return SolveResult(pos, size, extra={"simulations": opts.simulations})

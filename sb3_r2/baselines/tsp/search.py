@@ -10,9 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions, method_defaults
+from sb3_r2.baselines.search_methods import play_plain_mcts
 from sb3_r2.baselines.tsp import TSPResult
-from sb3_r2.common.game_driver import play_games
-from sb3_r2.common.mcts import make_search, random_rollout_evaluator
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.envs.tsp import TSPEnv
 
@@ -62,18 +61,5 @@ def solve_mcts(coords: np.ndarray, opts: SolveOptions) -> TSPResult:
     opts = method_defaults("mcts", opts, "tsp")
     env = TSPEnv(n_cities=len(coords), reward="nn_ratio")
     env.reset(options={"coords": coords})
-    rng = np.random.default_rng(opts.seed)
-    identity = lambda r: np.asarray(r, dtype=np.float64)  # noqa: E731
-    evaluate = random_rollout_evaluator(TSPEnv(n_cities=len(coords), reward="nn_ratio"), identity, rng)
-    search = make_search(
-        env,
-        evaluate,
-        identity,
-        n_trees=1,
-        n_actions=env.action_space.n,
-        c_puct=float(opts.extra.get("c_puct", PLAIN_MCTS_C_PUCT)),
-        dirichlet_fraction=0.0,
-        rng=rng,
-    )
-    game = play_games(search, env, [env.get_state()], n_simulations=opts.simulations).games[0]
+    game = play_plain_mcts(env, TSPEnv(n_cities=len(coords), reward="nn_ratio"), opts, PLAIN_MCTS_C_PUCT)
     return TSPResult(np.asarray(game.info["tour"], np.int64), extra={"simulations": opts.simulations})
