@@ -4,11 +4,11 @@ An SB3 model zip holds a JSON ``data`` entry in which every value that is not JS
 dict with a ``":serialized:"`` key); SB3's loader unpickles them, and unpickling a crafted file runs
 whatever code it names. :meth:`R2Zero.save <sb3_r2.r2zero.R2Zero.save>` therefore also writes, under
 :data:`FORMAT_KEY`, everything needed to rebuild those values from plain JSON (spaces, the policy alias,
-the policy keyword arguments), and :func:`safe_custom_objects` hands SB3 a rebuilt object for every
-pickled key, so SB3 unpickles nothing. A pickled key that cannot be rebuilt (an extra key, a file from an
-older version, a callable schedule) is refused with :class:`UnsafeFileError` unless the caller trusts the
-file. The ``.pth`` tensors of the zip are read by SB3 with ``torch.load(weights_only=True)``, which only
-builds tensors and plain containers.
+the policy keyword arguments, a learning-rate schedule of SB3's classes: :mod:`sb3_r2.common.schedules`), and
+:func:`safe_custom_objects` hands SB3 a rebuilt object for every pickled key, so SB3 unpickles nothing. A pickled
+key that cannot be rebuilt (an extra key, a file from an older version, any other callable) is refused with
+:class:`UnsafeFileError` unless the caller trusts the file. The ``.pth`` tensors of the zip are read by SB3 with
+``torch.load(weights_only=True)``, which only builds tensors and plain containers.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from typing import IO, Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
+
+from sb3_r2.common.schedules import schedule_from_spec
 
 __all__ = [
     "FORMAT_KEY",
@@ -294,6 +296,8 @@ def _rebuild(raw: Mapping[str, Any], src: str, policy_aliases: Mapping[str, type
             if not isinstance(kwargs, dict):
                 raise ValueError("policy_kwargs is not an object")
             out["policy_kwargs"] = kwargs
+        if "learning_rate" in fmt:
+            out["learning_rate"] = schedule_from_spec(fmt["learning_rate"])
     except ValueError as e:
         raise ValueError(f"{src}: bad {FORMAT_KEY!r} entry: {e}") from None
     return out

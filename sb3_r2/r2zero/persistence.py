@@ -35,6 +35,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_r2.common.files import atomic_write
 from sb3_r2.common.random_state import generator_from_state
+from sb3_r2.common.schedules import schedule_to_spec
 from sb3_r2.common.serialization import (
     FORMAT_KEY,
     FORMAT_VERSION,
@@ -114,6 +115,10 @@ class R2ZeroPersistence:
         ok, kwargs = encode_kwargs(self.policy_kwargs)
         if ok:
             desc["policy_kwargs"] = kwargs
+        if callable(self.learning_rate):  # SB3's schedule classes (sb3_r2.common.schedules); a number is JSON already
+            schedule = schedule_to_spec(self.learning_rate)
+            if schedule is not None:
+                desc["learning_rate"] = schedule
         for key in ("ep_info_buffer", "ep_success_buffer"):
             buf = getattr(self, key, None)
             if buf is not None and is_json_serializable(list(buf)):
@@ -141,7 +146,7 @@ class R2ZeroPersistence:
             # the env's masked Discrete holds a bound method of the env: SB3 would pickle the whole env
             data["action_space"] = spaces.Discrete(int(self.action_space.n), start=int(self.action_space.start))
         data[FORMAT_KEY] = self._plain_description()
-        rebuilt = {"observation_space", "action_space", "policy_class", "policy_kwargs"}
+        rebuilt = {"observation_space", "action_space", "policy_class", "policy_kwargs"} | data[FORMAT_KEY].keys()
         pickled = [k for k, v in data.items() if not is_json_serializable(v) and k not in rebuilt]
         if pickled:
             warnings.warn(
@@ -221,7 +226,7 @@ class R2ZeroPersistence:
 
         Every value SB3 would unpickle is rebuilt from the plain description :meth:`save` writes, and the
         network tensors are read with ``torch.load(weights_only=True)``. A file that could only be read by
-        unpickling (a key that cannot be rebuilt, a file saved by an older version, a callable schedule) is
+        unpickling (a key that cannot be rebuilt, a file saved by an older version, a schedule other than SB3's) is
         refused with a :class:`~sb3_r2.common.serialization.UnsafeFileError`, unless ``trust_pickle`` or that
         key is in ``custom_objects``.
 
