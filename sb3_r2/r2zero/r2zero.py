@@ -33,6 +33,7 @@ from torch.nn import functional as F
 
 from sb3_r2.common.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
 from sb3_r2.common.mcts import BatchedMCTS, as_simulator
+from sb3_r2.common.monitor_rows import env_monitors, record_episode
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.common.ranked_reward import RankedRewardBuffer
 from sb3_r2.r2zero.attention import AttentionSetPolicy
@@ -341,7 +342,8 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
 
     def _rank_game(self, game: GameRecord | Any) -> tuple[float, float]:
         """Rank a finished game (a :class:`GameRecord` or a worker's ``PlayedGame``) against the buffer (eq. 2), store
-        its moves in ``D`` and fill its ``info``'s episode keys; returns ``(z, threshold)``."""
+        its moves in ``D``, fill its ``info``'s episode keys and write its row to the env's ``Monitor`` files
+        (:mod:`sb3_r2.common.monitor_rows`); returns ``(z, threshold)``."""
         z, thr = self.reward_buffer.add_and_rank(game.episode_return)
         key = self.policy.item_key
         items = game.extras.get(key) if key is not None else None
@@ -349,6 +351,8 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         info = game.info
         info["episode"] = {"r": game.episode_return, "l": game.length, "t": round(time.time() - self.start_time / 1e9, 6)}
         info["ranked_reward"], info["rank_threshold"] = z, thr
+        for monitor in env_monitors(self.env):  # the game never stepped through it: its row, as Monitor.step writes
+            record_episode(monitor, game.episode_return, game.length, info)
         self._update_info_buffer([info], np.array([True]))  # SB3's: rollout/success_rate from info["is_success"]
         self._episode_num += 1
         return z, thr
