@@ -65,7 +65,7 @@ def test_no_monitor_inside_warns_once():
 
 
 @pytest.mark.parametrize(
-    "inner", [lambda: Monitor(Returns([0.1, 0.5, 0.9])), lambda: gym.wrappers.RecordEpisodeStatistics(Returns([0.2, 0.4]))]
+    "inner", [lambda: Monitor(Returns([0.1, 0.5, 0.9])), lambda: gym.wrappers.TimeLimit(Monitor(Returns([0.2, 0.4])), 5)]
 )
 def test_well_built_wrappers_are_silent(inner):
     with warnings.catch_warnings():
@@ -73,6 +73,24 @@ def test_well_built_wrappers_are_silent(inner):
         play(RankedRewardWrapper(inner(), buffer_size=50), 3 * TIE_MIN_VALUES)
         # ties at max_reward rank +1 without a coin: no warning even when every return is optimal
         play(RankedRewardWrapper(Monitor(Returns([1.0])), max_reward=1.0), 3 * TIE_MIN_VALUES)
+
+
+@pytest.mark.parametrize("inner", ["Monitor", "RecordEpisodeStatistics"])
+def test_record_episode_statistics_inside_is_not_a_monitor_for_sb3(inner):
+    from stable_baselines3 import PPO
+
+    stats = Monitor if inner == "Monitor" else gym.wrappers.RecordEpisodeStatistics
+    env = RankedRewardWrapper(stats(Returns([0.2, 0.4, 0.6, 0.8])), seed=0)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        model = PPO("MlpPolicy", env, n_steps=16, batch_size=16, n_epochs=1, seed=0, device="cpu").learn(16)
+    logged = {ep["r"] for ep in model.ep_info_buffer}  # what rollout/ep_rew_mean averages
+    if inner == "Monitor":
+        assert logged == {0.2, 0.4, 0.6, 0.8} and not kinds(rec)
+    else:  # SB3 added its Monitor outside: the ranked +-1 are logged, and the wrapper says so
+        assert logged <= {-1.0, 1.0}
+        assert kinds(rec) == [MissingMonitorWarning]
+        assert "RecordEpisodeStatistics" in str(rec[0].message) and "RankedRewardWrapper(Monitor(env))" in str(rec[0].message)
 
 
 def test_bin_packing_through_the_wrapper_is_silent():

@@ -32,7 +32,8 @@ MDP return and not the ranked ``+-1``::
     env = RankedRewardWrapper(Monitor(gym.make("sb3_r2:BinPack2D-v0")), max_reward=1.0)
     venv = VecRankedReward(VecMonitor(DummyVecEnv([...])), max_reward=1.0)  # one buffer for all envs
 
-Without a ``Monitor`` inside, SB3 algorithms add one *outside* and log the mean ranked reward instead.
+Without a ``Monitor`` inside, SB3 algorithms add one *outside* and log the mean ranked reward instead; gymnasium's
+``RecordEpisodeStatistics`` inside does not stop that (SB3 looks for its own ``Monitor`` only).
 ``make_vec_env(env_id, wrapper_class=RankedRewardWrapper)`` already gives the right order (``Monitor``
 first), but with one buffer per sub-env; :class:`VecRankedReward` keeps one buffer for the agent, as in
 the paper.
@@ -48,6 +49,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper
 
+from sb3_r2.common.monitor_rows import env_monitors
 from sb3_r2.common.ranked_reward_checks import RankedRewardWatch
 from sb3_r2.common.validation import int_at_least, percentile_or_none
 
@@ -251,7 +253,8 @@ class RankedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     Every step's reward is ``0.0`` except the last one of an episode, which is ``z`` (``+-1``, or the
     raw return with ``percentile=None``). ``info`` gets ``raw_reward`` on every step and ``raw_return``,
     ``rank_threshold`` and ``ranked_reward`` on the last one. An episode abandoned by ``reset()`` before
-    it ends is not ranked. Put ``Monitor`` inside this wrapper to log raw returns (module docstring).
+    it ends is not ranked. Put SB3's ``Monitor`` inside this wrapper to log raw returns (module docstring; gymnasium's
+    ``RecordEpisodeStatistics`` is no substitute: SB3 adds its ``Monitor`` outside all the same).
     Misuse gets one warning of each kind (:mod:`sb3_r2.common.ranked_reward_checks`): no ``Monitor`` inside, most
     of the buffer tied with the threshold (a coin-flip ranked reward), every episode truncated with
     ``rank_truncated=False``.
@@ -290,6 +293,8 @@ class RankedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._coin_seeded = seed is not None
         self._episode_return = 0.0
         self._watch = RankedRewardWatch(type(self).__name__, "Monitor")
+        # SB3 adds its own Monitor outside unless one is in the chain (is_wrapped(env, Monitor)); nothing else counts
+        self._sb3_monitor = bool(env_monitors(env))
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         if seed is not None and not self._coin_seeded:
@@ -313,7 +318,13 @@ class RankedRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 info["ranked_reward"] = z
                 out = z
             self._episode_return = 0.0
-            self._watch.episode_end(info, truncated=not terminated, rank_truncated=self.rank_truncated, buffer=self.buffer)
+            self._watch.episode_end(
+                info,
+                truncated=not terminated,
+                rank_truncated=self.rank_truncated,
+                buffer=self.buffer,
+                sb3_monitor=self._sb3_monitor,
+            )
         return obs, out, terminated, truncated, info
 
     def action_masks(self) -> np.ndarray:

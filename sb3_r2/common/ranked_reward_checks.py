@@ -2,8 +2,10 @@
 
 Each wrapper warns at most once per kind, when the evidence is in (an episode's end), never at construction:
 
-* :class:`MissingMonitorWarning`: no ``Monitor`` (``VecMonitor``, ``RecordEpisodeStatistics``) inside the wrapper,
-  so SB3 adds one outside and ``rollout/ep_rew_mean`` logs the ranked ``+-1`` instead of the raw return;
+* :class:`MissingMonitorWarning`: no SB3 ``Monitor`` inside :class:`RankedRewardWrapper` (``VecMonitor``, or any
+  wrapper that fills ``info["episode"]``, inside ``VecRankedReward``), so SB3 adds one outside and
+  ``rollout/ep_rew_mean`` logs the ranked ``+-1`` instead of the raw return. Gymnasium's ``RecordEpisodeStatistics``
+  does not count inside ``RankedRewardWrapper``: SB3 recognises only its own ``Monitor`` and adds one outside anyway;
 * :class:`TiedThresholdWarning`: most of the buffer equals the threshold, so the ranked reward of most episodes is
   the tie coin (R2 paper, eq. 2): a return with few distinct values, like FrozenLake's 0/1;
 * :class:`UnrankedTruncationWarning`: with ``rank_truncated=False`` every episode so far was truncated, so none
@@ -68,18 +70,29 @@ class RankedRewardWatch:
             self._warned.add(category)
             warnings.warn(f"{self.owner}: {message}", category, stacklevel=4)
 
-    def episode_end(self, info: dict[str, Any], *, truncated: bool, rank_truncated: bool, buffer: Any) -> None:
+    def episode_end(
+        self, info: dict[str, Any], *, truncated: bool, rank_truncated: bool, buffer: Any, sb3_monitor: bool | None = None
+    ) -> None:
         """Called at every episode end, after the episode was ranked (or not).
 
         :param info: the inner env's last ``info`` (before the wrapper's keys).
         :param truncated: the episode ended by truncation only.
         :param rank_truncated: the wrapper's setting.
         :param buffer: the wrapper's :class:`~sb3_r2.common.ranked_reward.RankedRewardBuffer`.
+        :param sb3_monitor: whether an SB3 ``Monitor`` is inside the wrapper (``None``: not known, as for a
+            ``VecEnv``, whose ``info["episode"]`` SB3 reads whoever wrote it).
         """
         if "episode" not in info:
             self._warn(
                 MissingMonitorWarning,
                 f"no {self.monitor} inside it (the episode's info has no 'episode'), so SB3 adds one outside and "
+                f"rollout/ep_rew_mean logs the ranked +-1, not the raw return: wrap as {self.owner}({self.monitor}(env))",
+            )
+        elif sb3_monitor is False:
+            self._warn(
+                MissingMonitorWarning,
+                f"no {self.monitor} inside it: the 'episode' of its info comes from another wrapper (gymnasium's "
+                f"RecordEpisodeStatistics?), which SB3 does not recognise, so SB3 still adds a {self.monitor} outside and "
                 f"rollout/ep_rew_mean logs the ranked +-1, not the raw return: wrap as {self.owner}({self.monitor}(env))",
             )
         if truncated:
