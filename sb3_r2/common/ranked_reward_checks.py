@@ -7,7 +7,8 @@ Each wrapper warns at most once per kind, when the evidence is in (an episode's 
   ``rollout/ep_rew_mean`` logs the ranked ``+-1`` instead of the raw return. Gymnasium's ``RecordEpisodeStatistics``
   does not count inside ``RankedRewardWrapper``: SB3 recognises only its own ``Monitor`` and adds one outside anyway;
 * :class:`TiedThresholdWarning`: most of the buffer equals the threshold, so the ranked reward of most episodes is
-  the tie coin (R2 paper, eq. 2): a return with few distinct values, like FrozenLake's 0/1;
+  the tie coin (R2 paper, eq. 2): a return with few distinct values, like FrozenLake's 0/1, or episodes truncated
+  before their reward (R2Zero's own buffer is watched too);
 * :class:`UnrankedTruncationWarning`: with ``rank_truncated=False`` every episode so far was truncated, so none
   was ranked and every reward is 0.
 
@@ -112,9 +113,19 @@ class RankedRewardWatch:
             return  # ties at max_reward rank +1: no coin
         share = float(np.mean(buffer.values == thr))
         if share > TIE_SHARE:
+            if self._truncated > self._terminated:  # e.g. a TimeLimit that stops every episode before its reward
+                cause = (
+                    f"{self._truncated} of the {self._truncated + self._terminated} episodes so far ended by truncation "
+                    "(a TimeLimit, max_episode_steps?), before the reward an episode earns at its end: raise the step "
+                    "limit"
+                )
+            else:
+                cause = (
+                    "the return has too few distinct values (e.g. 0/1) to rank episodes; use a finer return, or "
+                    "max_reward= so that the best return always ranks +1"
+                )
             self._warn(
                 TiedThresholdWarning,
                 f"{100 * share:.0f}% of the {len(buffer)} returns in the buffer equal the threshold {thr:g}, so most "
-                "ranked rewards are the tie coin: the return has too few distinct values (e.g. 0/1) to rank episodes; "
-                "use a finer return, or max_reward= so that the best return always ranks +1",
+                f"ranked rewards are the tie coin: {cause}",
             )

@@ -97,6 +97,7 @@ class R2ZeroPersistence:
             "ep_success_buffer",
         ]
         runtime = ["reward_buffer", "_search", "_sim", "_rng", "_pending_resume", "_collector", "_selfplay_stats"]
+        runtime.append("_ranked_watch")
         return [*super()._excluded_save_params(), *runtime, FORMAT_KEY, *stale]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

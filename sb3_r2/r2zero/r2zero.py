@@ -36,6 +36,7 @@ from sb3_r2.common.mcts import BatchedMCTS, as_simulator
 from sb3_r2.common.monitor_rows import env_monitors, record_episode
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.common.ranked_reward import RankedRewardBuffer
+from sb3_r2.common.ranked_reward_checks import RankedRewardWatch
 from sb3_r2.r2zero.attention import AttentionSetPolicy
 from sb3_r2.r2zero.config import DEFAULTS, R2ZeroConfig
 from sb3_r2.r2zero.game_replay import GameReplay
@@ -244,6 +245,7 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         if self._reward_buffer_state is not None:
             self.reward_buffer.set_state(self._reward_buffer_state)
         self.replay_buffer = GameReplay(self.replay_games)
+        self._ranked_watch = RankedRewardWatch(type(self).__name__, "Monitor")
         self._rng = np.random.default_rng(self.seed)
         self._search: BatchedMCTS | None = None
         self._sim: Any = None
@@ -351,6 +353,10 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         info = game.info
         info["episode"] = {"r": game.episode_return, "l": game.length, "t": round(time.time() - self.start_time / 1e9, 6)}
         info["ranked_reward"], info["rank_threshold"] = z, thr
+        # R2Zero's buffer is watched as the wrappers' are: a coin-flip ranking (e.g. every game cut by a TimeLimit)
+        self._ranked_watch.episode_end(
+            info, truncated=bool(info.get("TimeLimit.truncated", False)), rank_truncated=True, buffer=self.reward_buffer
+        )
         for monitor in env_monitors(self.env):  # the game never stepped through it: its row, as Monitor.step writes
             record_episode(monitor, game.episode_return, game.length, info)
         self._update_info_buffer([info], np.array([True]))  # SB3's: rollout/success_rate from info["is_success"]
