@@ -8,7 +8,10 @@ What an env needs for R2Zero (see ``sb3_r2/common/protocol.py``):
   **self-contained**: one env object serves every game of the search, so the state carries the instance (here the
   weights, values and capacity) and not only the moves so far. ``sb3_r2.common.check_searchable_env`` checks this;
 * an episodic reward whose return ranks games (R2 turns it into +-1 against its own recent games); a return of at
-  most 1 with 1 = optimal lets ``max_reward=1.0`` rank optimal games +1 always.
+  most 1 with 1 = optimal lets ``max_reward=1.0`` rank optimal games +1 always;
+* optionally, an action space whose ``sample()`` draws a legal move (``sb3_r2.envs.spaces.MaskedDiscrete``, as the
+  bin-packing envs have), so that SB3's ``check_env`` and random agents, which play ``action_space.sample()``,
+  do not hit the error an illegal move raises.
 
 Here a move takes one item that still fits; the game ends when none fits; the return is the packed value over the
 optimum (dynamic programming at reset), so 1 is optimal and ``info["is_success"]`` says so. Run::
@@ -25,9 +28,11 @@ from typing import Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from stable_baselines3.common.env_checker import check_env
 
 from sb3_r2 import R2Zero
 from sb3_r2.common import check_searchable_env
+from sb3_r2.envs.spaces import MaskedDiscrete
 
 
 class KnapsackState(NamedTuple):
@@ -67,7 +72,8 @@ class KnapsackEnv(gym.Env):
 
     def __init__(self, n_items: int = 8) -> None:
         self.n_items = int(n_items)
-        self.action_space = spaces.Discrete(self.n_items)
+        # sample() draws among action_masks(): SB3's check_env steps random actions, and an illegal one raises
+        self.action_space = MaskedDiscrete(self.n_items, self.action_masks)
         self.observation_space = spaces.Dict(
             {
                 "actions": spaces.Box(0.0, np.inf, (self.n_items, 4), np.float32),
@@ -100,7 +106,8 @@ class KnapsackEnv(gym.Env):
     def action_masks(self) -> np.ndarray:
         s = self._s
         mask = np.zeros(self.n_items, dtype=bool)
-        mask[: len(s.weights)] = ~s.taken & (s.weights <= s.capacity - s.load)
+        if s is not None:  # before the first reset no move is legal (sample() then draws from all of them)
+            mask[: len(s.weights)] = ~s.taken & (s.weights <= s.capacity - s.load)
         return mask
 
     def observe(self) -> dict[str, np.ndarray]:
@@ -140,6 +147,7 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
 
     env = KnapsackEnv(args.n_items)
     check_searchable_env(env)  # raises a clear error if the env breaks the search protocol
+    check_env(KnapsackEnv(args.n_items), warn=False)  # SB3's own checks (its random actions are legal: MaskedDiscrete)
     model = R2Zero(
         "SetPolicy",
         env,
