@@ -94,6 +94,13 @@ def test_a_schedule_saves_as_json_and_loads_without_trust(name, tmp_path, no_unp
     assert loaded.policy.optimizer.param_groups[0]["lr"] == loaded.lr_schedule(loaded._current_progress_remaining)
 
 
+def test_warm_start_keeps_the_schedule(tmp_path, no_unpickling):
+    _, path = _saved(tmp_path, LinearSchedule(1e-3, 1e-4, 0.5))
+    model = R2Zero.warm_start(path, gym.make("sb3_r2:BinPack2D-v0", n_items=6), device="cpu")
+    assert isinstance(model.learning_rate, LinearSchedule)
+    assert model.learning_rate(0.75) == LinearSchedule(1e-3, 1e-4, 0.5)(0.75)
+
+
 def test_the_zoo_schedule_is_the_zoos_class_again(tmp_path, no_unpickling):
     _, path = _saved(tmp_path, _zoo_lin("1e-3"))
     loaded = R2Zero.load(path, device="cpu")
