@@ -14,7 +14,14 @@ import torch as th
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from stable_baselines3.common import save_util
-from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule, constant_fn, get_linear_fn
+from stable_baselines3.common.utils import (
+    ConstantSchedule,
+    FloatSchedule,
+    LinearSchedule,
+    constant_fn,
+    get_linear_fn,
+    get_schedule_fn,
+)
 
 from sb3_r2 import R2Zero
 from sb3_r2.common.schedules import SimpleLinearSchedule, schedule_from_spec, schedule_to_spec
@@ -54,6 +61,7 @@ SCHEDULES = {
     "FloatSchedule": lambda: FloatSchedule(LinearSchedule(1e-3, 1e-4, 0.5)),
     "get_linear_fn": lambda: _deprecated(get_linear_fn, 1e-3, 1e-5, 0.8),
     "constant_fn": lambda: _deprecated(constant_fn, 5e-4),
+    "get_schedule_fn": lambda: _deprecated(get_schedule_fn, _deprecated(get_linear_fn, 1e-3, 0.0, 1.0)),
     "zoo lin_1e-3": lambda: _zoo_lin("1e-3"),
     "SimpleLinearSchedule": lambda: SimpleLinearSchedule(1e-3),
 }
