@@ -33,8 +33,10 @@ from torch.nn import functional as F
 
 from sb3_r2.common.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
 from sb3_r2.common.mcts import BatchedMCTS, as_simulator
+from sb3_r2.common.monitor_rows import env_monitors, record_episode
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.common.ranked_reward import RankedRewardBuffer
+from sb3_r2.common.ranked_reward_checks import RankedRewardWatch
 from sb3_r2.r2zero.attention import AttentionSetPolicy
 from sb3_r2.r2zero.config import DEFAULTS, R2ZeroConfig
 from sb3_r2.r2zero.game_replay import GameReplay
@@ -243,6 +245,7 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         if self._reward_buffer_state is not None:
             self.reward_buffer.set_state(self._reward_buffer_state)
         self.replay_buffer = GameReplay(self.replay_games)
+        self._ranked_watch = RankedRewardWatch(type(self).__name__, "Monitor")
         self._rng = np.random.default_rng(self.seed)
         self._search: BatchedMCTS | None = None
         self._sim: Any = None
@@ -341,7 +344,8 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
 
     def _rank_game(self, game: GameRecord | Any) -> tuple[float, float]:
         """Rank a finished game (a :class:`GameRecord` or a worker's ``PlayedGame``) against the buffer (eq. 2), store
-        its moves in ``D`` and fill its ``info``'s episode keys; returns ``(z, threshold)``."""
+        its moves in ``D``, fill its ``info``'s episode keys and write its row to the env's ``Monitor`` files
+        (:mod:`sb3_r2.common.monitor_rows`); returns ``(z, threshold)``."""
         z, thr = self.reward_buffer.add_and_rank(game.episode_return)
         key = self.policy.item_key
         items = game.extras.get(key) if key is not None else None
@@ -349,6 +353,12 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         info = game.info
         info["episode"] = {"r": game.episode_return, "l": game.length, "t": round(time.time() - self.start_time / 1e9, 6)}
         info["ranked_reward"], info["rank_threshold"] = z, thr
+        # R2Zero's buffer is watched as the wrappers' are: a coin-flip ranking (e.g. every game cut by a TimeLimit)
+        self._ranked_watch.episode_end(
+            info, truncated=bool(info.get("TimeLimit.truncated", False)), rank_truncated=True, buffer=self.reward_buffer
+        )
+        for monitor in env_monitors(self.env):  # the game never stepped through it: its row, as Monitor.step writes
+            record_episode(monitor, game.episode_return, game.length, info)
         self._update_info_buffer([info], np.array([True]))  # SB3's: rollout/success_rate from info["is_success"]
         self._episode_num += 1
         return z, thr
