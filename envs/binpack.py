@@ -46,7 +46,7 @@ __all__ = [
 ]
 
 #: values of ``illegal_action``
-ILLEGAL_ACTIONS = ("raise", "penalty")
+ILLEGAL_ACTIONS = ("raise", "penalty", "remap")
 #: Largest action space ``K``: every observation holds a ``(K, 3 dim + 4)`` float32 array, 52 MB at this size.
 MAX_CANDIDATES = 1_000_000
 
@@ -70,7 +70,8 @@ def default_side(dim: int, n_items: int) -> int:
 
 
 class _IllegalMove(ValueError):
-    """A masked-out or out-of-range action: what ``illegal_action="penalty"`` turns into the end of the episode."""
+    """A masked-out or out-of-range action: what ``illegal_action="penalty"`` turns into the end of the episode
+    (and ``"remap"`` into a legal candidate)."""
 
 
 class BinPackEnv(StateChecks, gym.Env):
@@ -92,7 +93,12 @@ class BinPackEnv(StateChecks, gym.Env):
 
     :param illegal_action: what a masked-out or out-of-range action does: ``"raise"`` (default) a ``ValueError``;
         ``"penalty"`` ends the episode (``terminated``) with reward 0 and ``info["illegal_action"] = True``, for
-        tools that pass no action mask (e.g. rl-baselines3-zoo's evaluation of a mask-unaware algorithm).
+        tools that pass no action mask (e.g. rl-baselines3-zoo's evaluation of a mask-unaware algorithm);
+        ``"remap"`` plays legal candidate ``a mod n`` instead of an illegal index ``a`` (``n`` legal candidates),
+        with ``info["illegal_action"] = True`` and ``info["played_action"] = a mod n``: every episode packs all
+        items, so a mask-unaware algorithm (plain PPO, DQN) sees full games and rewards ``C*/C``, but the move
+        played is not the one it chose, so its policy learns a distorted action space (use a masked algorithm
+        to learn the env itself).
 
     Item sides may be at most :data:`~sb3_r2.envs.geometry.MAX_ITEM_SIDE`. Every bad argument raises a
     ``ValueError`` or ``TypeError`` at once.
@@ -379,14 +385,19 @@ class BinPackEnv(StateChecks, gym.Env):
         return a
 
     def step(self, action: Any):
+        remapped = False
         try:
             a = self._check_action(action)
         except _IllegalMove:
             if self.illegal_action == "raise":
                 raise
-            self._ended_illegally = True
-            info = {"n_candidates": len(self.get_state().cand_row), "illegal_action": True, "is_success": False}
-            return self.observe(), 0.0, True, False, info
+            n_legal = len(self.get_state().cand_row)
+            if self.illegal_action == "penalty":
+                self._ended_illegally = True
+                info = {"n_candidates": n_legal, "illegal_action": True, "is_success": False}
+                return self.observe(), 0.0, True, False, info
+            # modulo spreads the K - n illegal indices evenly over the n legal candidates
+            a, remapped = action_index(action) % n_legal, True
         s = self._s
         assert s is not None
         inst = s.inst
@@ -407,6 +418,8 @@ class BinPackEnv(StateChecks, gym.Env):
         )
         terminated = self._s.t == len(inst.items)
         info: dict[str, Any] = {"n_candidates": len(self._s.cand_row)}
+        if remapped:
+            info.update(illegal_action=True, played_action=a)
         reward = 0.0
         if terminated:
             info.update(self.episode_summary())
