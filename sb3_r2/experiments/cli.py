@@ -303,6 +303,32 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     return 0
 
 
+class _SubcommandParser(argparse.ArgumentParser):
+    """A sub-command's parser; given a :data:`SUBCOMMANDS` ``module``, it imports it (and adds its arguments) only
+    when that sub-command is parsed or its help printed, so ``sb3-r2 --help`` and ``generate``/``solve`` do not load
+    torch and SB3 (seconds of start-up) for the sub-commands they do not run."""
+
+    def __init__(self, *args: Any, module: str | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._module = module
+
+    def _load(self) -> None:
+        if self._module is not None:
+            mod = importlib.import_module(self._module)
+            self._module = None
+            self.description = (mod.__doc__ or self.description or "").strip().splitlines()[0]
+            mod.add_arguments(self)
+            self.set_defaults(func=mod.run)
+
+    def parse_known_args(self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None) -> Any:
+        self._load()
+        return super().parse_known_args(args, namespace)
+
+    def format_help(self) -> str:
+        self._load()
+        return super().format_help()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sb3-r2", description="Ranked Reward (R2) for bin packing: generate instances, solve them, train, benchmark."
@@ -310,7 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     from sb3_r2 import __version__
 
     parser.add_argument("--version", action="version", version=f"sb3-r2 {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_SubcommandParser)
 
     g = sub.add_parser(
         "generate", help="generate instances (appendix A)", description="Generate an instances file (appendix A)."
@@ -335,21 +361,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_solve, simulations=None)
 
     for name, (module, help_text) in SUBCOMMANDS.items():
-        mod = importlib.import_module(module)
-        p = sub.add_parser(name, help=help_text, description=(mod.__doc__ or help_text).strip().splitlines()[0])
-        mod.add_arguments(p)
-        p.set_defaults(func=mod.run)
+        sub.add_parser(name, help=help_text, description=help_text, module=module)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     try:
-        # the sub-commands' modules load torch and SB3 here (about a second): Ctrl-C then is the same one line
         parser = build_parser()
+        # a sub-command's module loads here, with torch and SB3 (seconds): Ctrl-C then is the same one line
+        args = parser.parse_args(argv)
     except KeyboardInterrupt:
         print("sb3-r2: interrupted", file=sys.stderr)
         return 130
-    args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except (InstanceFileError, MissingDependencyError, CliError, FileNotFoundError, ValueError) as e:

@@ -37,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
 
     from sb3_r2.baselines import SolveOptions, score
     from sb3_r2.baselines.runner import solve_instances
+    from sb3_r2.common.files import atomic_path
     from sb3_r2.envs import InstanceSet, generate, save_instances, save_solutions
     from sb3_r2.r2zero import R2Zero
     from sb3_r2.r2zero.inference import default_model_path
@@ -87,7 +88,13 @@ def run(args: argparse.Namespace) -> int:
     if importlib.util.find_spec("ortools"):
         runs.append((f"cpsat ({args.time_limit:g} s)", "cpsat", opts))
 
+    header = (
+        f"{args.count} instances of {args.dim}D with {args.n_items} items (seed {args.seed}); "
+        f"R2Zero trained {train_s:.0f} s for {args.timesteps} moves\n"
+    )
     lines = ["| method | mean reward (± std) | optimal % | seconds / instance |", "|---|---|---|---|"]
+    # the table once, in order: its header now, then each row as soon as its method is done
+    print("\n" + header + "\n" + "\n".join(lines), flush=True)
     for label, method, o in runs:
         sols = solve_instances(inst, method, o)
         save_solutions(os.path.join(args.out, f"solutions_{method}_{len(lines)}.json"), args.dim, method, sols)
@@ -95,12 +102,8 @@ def run(args: argparse.Namespace) -> int:
         sec = np.mean([s.seconds for s in sols])
         lines.append(f"| {label} | {r.mean():.3f} (± {r.std():.3f}) | {100 * np.mean(r >= 1 - 1e-9):.0f} | {sec:.3f} |")
         print(lines[-1], flush=True)
-    table = "\n".join(lines) + "\n"
-    header = (
-        f"{args.count} instances of {args.dim}D with {args.n_items} items (seed {args.seed}); "
-        f"R2Zero trained {train_s:.0f} s for {args.timesteps} moves\n\n"
-    )
-    with open(os.path.join(args.out, "results.md"), "w") as f:
-        f.write(header + table)
-    print("\n" + header + table)
+    results = os.path.join(args.out, "results.md")
+    with atomic_path(results) as tmp:
+        tmp.write_text(header + "\n" + "\n".join(lines) + "\n")
+    print(f"\nwrote {results}")
     return 0
