@@ -46,7 +46,7 @@ from sb3_r2.baselines import SolveOptions, score
 from sb3_r2.baselines.runner import solve_to_file
 from sb3_r2.envs.instances import load_solutions
 from sb3_r2.experiments.benchmark import test_set
-from sb3_r2.experiments.figures import box_plot, packing_pictures
+from sb3_r2.experiments.figures import box_plot, packing_figure, packing_pictures
 
 SIDE = 30
 CELLS = ["3d-10", "3d-20", "3d-30", "3d-50", "2d-10", "2d-20", "2d-30", "2d-50"]
@@ -170,7 +170,6 @@ def figures(out: str, rows: list[dict], folder: str) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     os.makedirs(folder, exist_ok=True)
     written = []
@@ -180,21 +179,13 @@ def figures(out: str, rows: list[dict], folder: str) -> list[str]:
         path = os.path.join(folder, f"side30_{dim}d.png")
         box_plot(path, rows, dim, sizes, ms, title=f"{dim}D bin packing, side {SIDE}", width_per_box=1.4, margin=2.5)
         written.append(path)
-    pics = []
+    panels = []
     for dim in sorted({r["dim"] for r in rows}):
         n = min(r["n_items"] for r in rows if r["dim"] == dim)
-        for m, img, reward in packing_pictures(out, dim, n, ["lego", "r2"]):
-            pics.append((f"{dim}D-{n} {m}: {reward:.3f}", img))
-    if pics:
-        fig, axes = plt.subplots(1, len(pics), figsize=(3.5 * len(pics), 3.5))
-        for ax, (title, img) in zip(np.atleast_1d(axes), pics):
-            ax.imshow(img)
-            ax.set_title(title, fontsize=9)
-            ax.axis("off")
-        fig.tight_layout()
+        panels += [(f"{dim}D-{n}", p) for p in packing_pictures(out, dim, n, ["lego", "r2"])]
+    if panels:
         path = os.path.join(folder, "side30_packings.png")
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
+        packing_figure(path, panels)
         written.append(path)
     return written
 

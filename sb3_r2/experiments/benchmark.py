@@ -57,7 +57,7 @@ from sb3_r2.envs.instances import (
 )
 from sb3_r2.experiments.argtypes import non_negative_float, positive_int
 from sb3_r2.experiments.cli import add_solve_options, options_from_args
-from sb3_r2.experiments.figures import box_plot, packing_pictures
+from sb3_r2.experiments.figures import box_plot, packing_figure, packing_pictures
 
 __all__ = ["add_arguments", "collect_rows", "run", "run_benchmark", "write_head_to_head"]
 
@@ -354,7 +354,6 @@ def write_figures(out: str, rows: list[dict], sizes: list[int], methods: list[st
         import matplotlib
 
         matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
     except ModuleNotFoundError:
         print("matplotlib is not installed: no figures (pip install 'sb3-r2[plot]')", file=sys.stderr)
         return []
@@ -366,15 +365,8 @@ def write_figures(out: str, rows: list[dict], sizes: list[int], methods: list[st
         written.append(path)
         pics = packing_pictures(out, dim, sizes[0], ["lego", "r2"])
         if pics:
-            fig, axes = plt.subplots(1, len(pics), figsize=(4 * len(pics), 4))
-            for ax, (name, img, reward) in zip(np.atleast_1d(axes), pics):
-                ax.imshow(img)
-                ax.set_title(f"{name}: {reward:.3f}")
-                ax.axis("off")
-            fig.tight_layout()
             path = os.path.join(out, f"packings_{dim}d.png")
-            fig.savefig(path, dpi=120)
-            plt.close(fig)
+            packing_figure(path, [(f"{dim}D-{sizes[0]}", p) for p in pics])
             written.append(path)
     return written
 
