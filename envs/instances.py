@@ -18,6 +18,10 @@ A run in progress appends its solutions to a JSON-lines file, one line per insta
 
 Item sides are positive integers of at most :data:`MAX_ITEM_SIDE`. Every number read is finite and every
 number written is too (``NaN`` and ``Infinity`` are not JSON: other tools could not read the file).
+
+The bin-packing instances format is also a JSON Schema (draft 2020-12), :data:`INSTANCES_SCHEMA`, that documents
+every field for other tools; :func:`load_instances` checks what it says (with one-line errors of its own) and
+what a schema cannot say (unique ids, no key twice in an object).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import os
 import reprlib
 import stat
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -36,6 +41,7 @@ from sb3_r2.common.files import file_kind, write_json_atomic
 
 __all__ = [
     "INSTANCES_FORMAT",
+    "INSTANCES_SCHEMA",
     "MAX_ITEM_SIDE",
     "PARTIAL_FORMAT",
     "SOLUTIONS_FORMAT",
@@ -58,6 +64,8 @@ __all__ = [
 INSTANCES_FORMAT = "sb3-r2/instances@1"
 SOLUTIONS_FORMAT = "sb3-r2/solutions@1"
 PARTIAL_FORMAT = "sb3-r2/partial-solutions@1"
+#: the JSON Schema of a bin-packing instances file (:data:`INSTANCES_FORMAT`), shipped with the package
+INSTANCES_SCHEMA = Path(__file__).parent / "schemas" / "binpack-instances.schema.json"
 
 #: Largest item side an instance file, the environment and the solvers accept. Far beyond any benchmark (side
 #: 10 to 30), it keeps every quantity exact and in range: a 3D volume (at most 10**15) is exact in float64
