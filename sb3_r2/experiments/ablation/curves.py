@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from sb3_r2.common.files import atomic_path
 from sb3_r2.experiments.ablation.recorder import _BIN_KEYS
 
 __all__ = ["parse_percentile", "read_curves", "read_summary"]
@@ -55,13 +56,12 @@ def parse_percentile(text: str | float | None) -> float | None:
 def _write_csv(path: Path, rows: list[dict[str, Any]], columns: list[str] | None = None) -> None:
     """``rows`` as CSV with ``columns`` (default: the curves' :data:`_COLUMNS`); Rank-Free's percentile as ``none``."""
     columns = _COLUMNS if columns is None else columns
-    tmp = path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as f:
+    # atomic: a setting's CSV exists only once the setting has finished (and two runs never share a temporary name)
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns)
         w.writeheader()
         for row in rows:
             w.writerow({k: "none" if k == "percentile" and row.get(k) is None else row.get(k, "") for k in columns})
-    os.replace(tmp, path)  # a setting's CSV exists only once the setting has finished
 
 
 def read_curves(path: str | os.PathLike) -> list[dict[str, Any]]:
