@@ -390,17 +390,20 @@ def open_appended_solutions(path: str | os.PathLike, dim: int, run: dict[str, An
     """Open ``path`` for a run described by ``run`` (what decides its packings, e.g. method and options): the
     solutions already there, after checking that its header names the same run. A new or empty file gets the
     header, and so does one holding only a header (a run that failed before its first solution keeps nothing a
-    corrected rerun would have to match). A file without a header (as written before headers existed) is trusted
-    as it is.
+    corrected rerun would have to match). A file holding solutions without a header is refused: nothing says which
+    run wrote them (another method's appends would be kept under this one's name).
 
-    :raises InstanceFileError: if the file was written by another run, or on a malformed line.
+    :raises InstanceFileError: if the file was written by another run, has no header, or on a malformed line.
     """
     run = json.loads(json.dumps(run, default=str, allow_nan=False))  # as it reads back: tuples become lists
     header, records = _read_appended(path)
     if not records:  # nothing to keep: whatever run wrote the header, this one starts the file afresh
         write_json_atomic(path, {"format": PARTIAL_FORMAT, "run": run}, trailing="\n")
         return []
-    if header is not None and header["run"] != run:
+    if header is None:
+        why = "is a solution, not the header naming the run that wrote the file: its solutions cannot be trusted, remove it"
+        raise _fail(path, "line 1", why)
+    if header["run"] != run:
         theirs, ours = _flat(header["run"]), _flat(run)
         diff = [
             f"{key} {json.dumps(theirs.get(key))} there, {json.dumps(ours.get(key))} here"

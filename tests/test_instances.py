@@ -142,9 +142,12 @@ def test_open_appended_solutions_names_its_run(tmp_path):
     other = {**run, "options": {"seed": 1, "simulations": [300]}}
     with pytest.raises(InstanceFileError, match=r"another run \(options.seed 0 there, 1 here\)"):
         open_appended_solutions(path, 2, other)
-    legacy = tmp_path / "legacy.partial.jsonl"  # written before headers: trusted, and left without one
-    append_solution(legacy, sols[0])
-    assert [s.id for s in open_appended_solutions(legacy, 2, other)] == ["s0"] and legacy.read_text().count("\n") == 1
+    headerless = tmp_path / "headerless.partial.jsonl"  # whose solutions? refused, and left as it is
+    append_solution(headerless, sols[0])
+    before = headerless.read_bytes()
+    with pytest.raises(InstanceFileError, match="line 1: is a solution, not the header"):
+        open_appended_solutions(headerless, 2, other)
+    assert headerless.read_bytes() == before
 
 
 def _write(tmp_path, obj) -> str:

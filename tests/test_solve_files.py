@@ -244,11 +244,12 @@ def test_a_header_without_the_model_hash_is_refused_for_a_model_method(tmp_path,
         f.write(json.dumps(solution_record(sols[0])) + "\n")
     with pytest.raises(InstanceFileError, match="another run"):
         solve_to_file(out, inst, "r2-net", opts)
-    headerless = tmp_path / "legacy.json"  # no header at all: trusted as before
+    headerless = tmp_path / "legacy.json"  # no header at all: nothing says which run, or model, wrote it
     with open(partial_path(headerless), "w") as f:
         f.write(json.dumps(solution_record(sols[0])) + "\n")
-    got, kept = solve_to_file(headerless, inst, "r2-net", opts)
-    assert kept == 1 and all(np.array_equal(a.positions, b.positions) for a, b in zip(got, sols))
+    with pytest.raises(InstanceFileError, match="not the header"):
+        solve_to_file(headerless, inst, "r2-net", opts)
+    assert not os.path.exists(headerless)
 
 
 def test_time_limit_must_be_finite(tmp_path, instances_file, capsys):

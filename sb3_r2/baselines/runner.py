@@ -24,6 +24,7 @@ import numpy as np
 from sb3_r2.baselines import METHODS, SolveOptions, get_method, method_defaults
 from sb3_r2.common.files import check_input_file, check_writable
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
+from sb3_r2.common.locking import exclusive_lock
 from sb3_r2.envs.geometry import check_packing, packing_reward
 from sb3_r2.envs.instances import (
     InstanceFileError,
@@ -371,9 +372,11 @@ def solve_to_file(
     times measured when they were solved). The partial file's header names the method, ``opts`` and the SHA-256
     of the model file a model method reads; resuming with others is refused (a header with no solution after it
     is replaced instead), and a kept packing that does not fit its instance (another instances file with the
-    same ids) is an error. The partial file is removed once ``path`` is written, and when the run fails (or is
-    interrupted) before it holds any solution. ``path`` and the partial file are checked to be writable (regular
-    files, or new) before anything is solved.
+    same ids) is an error, and so is a partial file without a header (its run is unknown). The partial file is
+    removed once ``path`` is written, and when the run fails (or is interrupted) before it holds any solution.
+    ``path`` and the partial file are checked to be writable (regular files, or new) before anything is solved, and
+    the run holds an exclusive lock on ``path`` (:func:`~sb3_r2.common.locking.exclusive_lock`, ``path.lock``) while
+    it reads and writes them: a second run on the same ``path`` is refused.
 
     :param progress: a progress bar, and a line saying how many instances are resumed.
     :param jobs: as in :func:`solve_instances`; not part of the header (the packings do not depend on it).
@@ -381,11 +384,28 @@ def solve_to_file(
     :return: the solutions in the instances' order, and how many of them were kept from an earlier run.
     :raises InstanceFileError: on a partial file of another run, or a kept packing that does not fit.
     :raises ValueError: when ``path`` or the partial file cannot be written (before anything is solved).
+    :raises ~sb3_r2.common.locking.OutputInUseError: when another run holds ``path``'s lock (one line naming it).
     """
     get_method(method)  # an unknown method or a missing extra fails before the partial file is touched
     part = partial_path(path)
     check_writable(path)
     check_writable(part)
+    with exclusive_lock(path, owner=f"solving {len(instances)} instances with {method}"):
+        return _solve_to_file_locked(path, part, instances, method, opts, progress=progress, jobs=jobs, on_start=on_start)
+
+
+def _solve_to_file_locked(
+    path: str | os.PathLike,
+    part: str,
+    instances: InstanceSet,
+    method: str,
+    opts: SolveOptions,
+    *,
+    progress: bool,
+    jobs: int,
+    on_start: Callable[[SolveOptions], None] | None,
+) -> tuple[list[Solution], int]:
+    """:func:`solve_to_file` once it holds the lock on ``path``."""
     # trust_pickle only lets a file load: like jobs, it does not change the packings
     # trees (lockstep batches) gives the same packings, like jobs
     # the header names the settings the method plays with, defaults included
