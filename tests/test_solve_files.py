@@ -11,7 +11,6 @@ import os
 import shutil
 from dataclasses import asdict
 
-import numpy as np
 import pytest
 
 from sb3_r2.baselines import SolveOptions, runner

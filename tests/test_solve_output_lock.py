@@ -20,7 +20,9 @@ from sb3_r2.experiments.cli import main
 
 def sb3_r2(*argv: str, **kwargs) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.run([sys.executable, "-m", "sb3_r2", *argv], env=env, capture_output=True, text=True, timeout=300, **kwargs)
+    return subprocess.run(
+        [sys.executable, "-m", "sb3_r2", *argv], env=env, capture_output=True, text=True, timeout=300, **kwargs
+    )
 
 
 def one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> str:
