@@ -17,7 +17,7 @@ import pytest
 import torch as th
 
 from sb3_r2 import R2Zero
-from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
+from sb3_r2.common.checkpoint import MANIFEST_NAME, IterationCheckpoint, TrainingCheckpoint
 from sb3_r2.common.files import atomic_path, write_json_atomic
 from sb3_r2.experiments.cli import main
 
@@ -139,7 +139,9 @@ def test_learn_resumed_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path, 
     # a fresh model object from the files only, as a new process would have
     resumed, record = ckpt.load(R2Zero, make_env(instances), device="cpu")
     assert record["iteration"] == resumed._iteration == kill_after
-    assert sorted(p.name for p in ckpt.folder.iterdir()) == sorted(["progress.json", record["model"], record["replay"]])
+    assert sorted(p.name for p in ckpt.folder.iterdir()) == sorted(
+        ["progress.json", MANIFEST_NAME, record["model"], record["replay"]]
+    )
     resumed.learn(total - resumed.num_timesteps, reset_num_timesteps=False)
     assert_same_training_state(ref, resumed)
 
@@ -441,7 +443,7 @@ def test_checkpoint_write_removes_older_sets_and_debris_of_a_killed_write(tmp_pa
     model.learn(TINY["episodes_per_iteration"] * N_ITEMS, reset_num_timesteps=False)
     record = ckpt.write(model)
     assert sorted(p.name for p in ckpt.folder.iterdir()) == sorted(
-        [".keep", "progress.json", record["model"], record["replay"]]
+        [".keep", "progress.json", MANIFEST_NAME, record["model"], record["replay"]]
     )
     ckpt.remove()
     assert [p.name for p in ckpt.folder.iterdir()] == [".keep"]  # a folder holding other files is kept

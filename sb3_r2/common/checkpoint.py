@@ -7,6 +7,11 @@ which names the set to resume from. Each file is written to a temporary name in 
 renamed (:func:`os.replace`) into place, and ``progress.json`` is replaced only once the set it names is
 complete, so a kill at any moment leaves either the previous checkpoint or the new one, never a mix.
 Older sets are removed after ``progress.json`` moved on.
+
+The folder may hold files of the user's (``--checkpoint-dir runs``): clean-up removes only what the run wrote.
+:data:`MANIFEST_NAME` lists the sets written, and is extended *before* a set is written, so a kill mid-set leaves
+no file of ours unlisted; only names of the sets' own pattern (``iter-NNNNNN.zip``, ``iter-NNNNNN.replay.npz``)
+are ever taken from it or from ``progress.json``, so a crafted manifest cannot point at anything else.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -24,12 +30,19 @@ from sb3_r2.common.files import TEMP_NAME, atomic_path, write_json_atomic
 
 __all__ = [
     "CHECKPOINT_FORMAT",
+    "MANIFEST_NAME",
     "IterationCheckpoint",
     "TrainingCheckpoint",
 ]
 
 #: version of ``progress.json``; a checkpoint of another format is refused.
 CHECKPOINT_FORMAT = 1
+#: the record, in the checkpoint folder, of the set files the run wrote there (what clean-up may remove)
+MANIFEST_NAME = "sb3-r2-files.json"
+#: the names of a checkpoint set's files
+_SET_NAME = re.compile(r"iter-\d{6,}\.(zip|replay\.npz)")
+#: the temporary files (:data:`~sb3_r2.common.files.TEMP_NAME`) of the checkpoint's own files, which a kill can leave
+_OUR_TEMP = re.compile(r"\.(iter-\d{6,}\.(zip|replay\.npz)|progress\.json|" + re.escape(MANIFEST_NAME) + r")\..+")
 
 
 class TrainingCheckpoint:
@@ -83,6 +96,9 @@ class TrainingCheckpoint:
         it = int(model._iteration)
         stem = f"iter-{it:06d}"
         model_name, replay_name = f"{stem}.zip", f"{stem}.replay.npz"
+        new = {model_name, replay_name}
+        before = self._written()
+        self._write_manifest(before | new)  # listed before they exist: a kill mid-set leaves no file of ours unlisted
         with atomic_path(self.folder / model_name) as tmp:
             model.save(tmp)
         with atomic_path(self.folder / replay_name) as tmp:
@@ -98,9 +114,9 @@ class TrainingCheckpoint:
         }
         write_json_atomic(self.progress_path, record, indent=1)
         # older sets, and temporary files a kill left behind (one writer per folder: none is in use now)
-        for old in (*self.folder.glob("iter-*"), *self._debris()):
-            if old.name not in (model_name, replay_name):
-                old.unlink(missing_ok=True)
+        for old in (*(self.folder / name for name in before - new), *self._debris()):
+            old.unlink(missing_ok=True)
+        self._write_manifest(new)
         return record
 
     def load(self, cls: Any, env: Any, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
@@ -115,13 +131,38 @@ class TrainingCheckpoint:
         model.load_replay_buffer(self.folder / record["replay"])
         return model, record
 
+    @property
+    def manifest_path(self) -> Path:
+        return self.folder / MANIFEST_NAME
+
+    def _names_in(self, path: Path, keys: tuple[str, ...]) -> set[str]:
+        """The set file names that the JSON object in ``path`` holds under ``keys`` (a list under ``"files"``), of
+        the sets' own pattern only; none when the file is missing or unreadable (nothing is removed on its word)."""
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return set()
+        if not isinstance(data, dict):
+            return set()
+        names = [n for key in keys for n in (data.get(key) if key == "files" else [data.get(key)]) or ()]
+        return {n for n in names if isinstance(n, str) and _SET_NAME.fullmatch(n)}
+
+    def _written(self) -> set[str]:
+        """The set files this folder's runs wrote: those the manifest lists, and those ``progress.json`` names (a
+        checkpoint written before the manifest existed)."""
+        return self._names_in(self.manifest_path, ("files",)) | self._names_in(self.progress_path, ("model", "replay"))
+
+    def _write_manifest(self, names: set[str]) -> None:
+        write_json_atomic(self.manifest_path, {"format": CHECKPOINT_FORMAT, "files": sorted(names)}, indent=1)
+
     def _debris(self) -> list[Path]:
-        """Temporary files of :func:`atomic_path` that a kill left in the folder."""
-        return [p for p in self.folder.glob(".*.tmp*") if TEMP_NAME.fullmatch(p.name)]
+        """Temporary files of :func:`atomic_path` for the checkpoint's own files that a kill left in the folder."""
+        return [p for p in self.folder.glob(".*.tmp*") if TEMP_NAME.fullmatch(p.name) and _OUR_TEMP.fullmatch(p.name)]
 
     def remove(self) -> None:
-        """Delete the checkpoint's files and the folder (once the run's final model is written)."""
-        for p in (*self.folder.glob("iter-*"), *self._debris(), self.progress_path):
+        """Delete the files the run wrote in the folder (the sets of :meth:`_written`, the record and the manifest),
+        and the folder when nothing else is left in it (once the run's final model is written)."""
+        for p in (*(self.folder / name for name in self._written()), *self._debris(), self.progress_path, self.manifest_path):
             p.unlink(missing_ok=True)
         with contextlib.suppress(OSError):  # not empty: something else lives there, leave it
             self.folder.rmdir()

@@ -12,7 +12,8 @@ would (same network after the same iterations), even after ``kill -9``. Ctrl-C (
 the next move and save the model as it is (exit 130 and 143); the checkpoint stays for ``--resume``. A
 second signal stops training at once, but waits for the model while it is being saved, and one during the
 process's exit does not change its status. A run that ends normally writes ``--save`` and removes its
-checkpoint. Every output path (``--tensorboard-log`` too) is checked before training starts.
+checkpoint (only the files it wrote there: a manifest lists them). Every output path (``--tensorboard-log`` too) is
+checked before training starts, alone and against the others and the inputs.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from typing import Any
 from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
 from sb3_r2.common.files import atomic_path, check_writable, check_writable_folder
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
+from sb3_r2.common.paths import check_apart, is_inside, same_path
 from sb3_r2.experiments.argtypes import ARG_TYPES, non_negative_float, non_negative_int, positive_int
 from sb3_r2.r2zero.config import config_fields
 
@@ -294,6 +296,48 @@ def _check_file(path: Path, flag: str, given: str) -> None:
     check_writable(path)
 
 
+def _check_apart(args: argparse.Namespace, save: Path, ckpt_dir: Path) -> None:
+    """Before any folder is made: no output of the run is another (as written, suffixes added: ``--save m.npz
+    --save-replay m.npz`` would replace the model with the replay), nor a file it reads (but ``--save`` may replace
+    ``--resume`` or ``--init-model``, and ``--save-replay`` ``--load-replay``: a run continued in place), and, when
+    the run keeps a checkpoint, ``--save`` and ``--save-replay`` are not inside the checkpoint folder.
+
+    :raises ValueError: one line naming both paths.
+    """
+    resume_file = args.resume is not None and os.path.isfile(args.resume)
+    uses_ckpt = bool(args.checkpoint_every) or (
+        args.resume is not None and os.path.isdir(args.resume) and same_path(args.resume, ckpt_dir)
+    )
+    files = [("--save", save)] + ([("--save-replay", _npz_path(args.save_replay))] if args.save_replay else [])
+    outputs: list[tuple[str, str | os.PathLike]] = list(files)
+    if uses_ckpt or args.checkpoint_dir:
+        outputs.append(("--checkpoint-dir" if args.checkpoint_dir else "the checkpoint folder", ckpt_dir))
+    if args.tensorboard_log or args.wandb:
+        tb_flag = "--tensorboard-log" if args.tensorboard_log else "the wandb tensorboard folder"
+        outputs.append((tb_flag, args.tensorboard_log or "runs"))
+    if args.wandb:
+        outputs.append(("the wandb model folder", "models"))
+    inputs = [
+        (flag, given)
+        for flag, given in (
+            ("--resume", args.resume if resume_file else None),
+            ("--load-replay", args.load_replay),
+            ("--init-model", args.init_model),
+            ("--eval-instances", args.eval_instances),
+        )
+        if given
+    ]
+    check_apart(
+        outputs, inputs, may_replace=(("--save", "--resume"), ("--save", "--init-model"), ("--save-replay", "--load-replay"))
+    )
+    for flag, path in files if uses_ckpt else ():
+        if is_inside(path, ckpt_dir):
+            raise ValueError(
+                f"{flag} {path} is inside the checkpoint folder {ckpt_dir}, which the run removes when it ends: "
+                "write it elsewhere, or pass another --checkpoint-dir"
+            )
+
+
 def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
     """Check every output path before anything is trained; returns the model, checkpoint and replay paths
     (the checkpoint folder even with ``--checkpoint-every 0``: a run resumed from it removes it at the end).
@@ -304,8 +348,9 @@ def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
         if given is not None and not given:
             raise ValueError(f"{flag}: the path is empty")
     save = _model_path(args.save)
-    _check_file(save, "--save", args.save)
     ckpt_dir = Path(args.checkpoint_dir) if args.checkpoint_dir else save.with_name(save.stem + ".ckpt")
+    _check_apart(args, save, ckpt_dir)
+    _check_file(save, "--save", args.save)
     if args.checkpoint_every:
         if os.path.lexists(ckpt_dir) and not os.path.isdir(ckpt_dir):
             raise ValueError(f"the checkpoint folder {ckpt_dir} is a file")
