@@ -22,6 +22,7 @@ number written is too (``NaN`` and ``Infinity`` are not JSON: other tools could 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -300,10 +301,28 @@ def save_solutions(path: str | os.PathLike, dim: int, solver: str, solutions: li
 
 
 def _append_line(path: str | os.PathLike, record: dict[str, Any]) -> None:
-    with open(path, "a", encoding="utf-8") as f:
-        f.write(json.dumps(record, allow_nan=False) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
+    """Append ``record`` as one line, whole or not at all: a write that fails midway (a full disk) is cut back, so no
+    torn line is left for the next append to continue.
+
+    :raises OSError: as the write failed, naming ``path``.
+    """
+    line = (json.dumps(record, allow_nan=False) + "\n").encode("utf-8")
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    try:
+        start = os.fstat(fd).st_size
+        try:
+            done = 0
+            while done < len(line):
+                done += os.write(fd, line[done:])
+            os.fsync(fd)
+        except BaseException as e:  # also Ctrl-C between two writes
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, start)
+            if isinstance(e, OSError) and e.filename is None:
+                raise OSError(e.errno, e.strerror, os.fspath(path)) from None
+            raise
+    finally:
+        os.close(fd)
 
 
 def append_solution(path: str | os.PathLike, s: Solution) -> None:

@@ -113,6 +113,14 @@ def _target(path: str | os.PathLike) -> str:
     return os.path.realpath(path) if os.path.islink(path) else path
 
 
+def _naming(e: OSError, target: str, tmp: str) -> OSError:
+    """``e`` (e.g. a full disk while a writer fills the temporary file) naming the file being written, when it
+    names none or only the temporary file, so a one-line message can say which output failed."""
+    if e.errno is None or (e.filename is not None and os.fspath(e.filename) != tmp):
+        return e
+    return OSError(e.errno, e.strerror, target)  # the subclass of the errno, as e's
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """A temporary path in ``path``'s folder for a writer that takes a path (``model.save``, ``np.savez``),
@@ -131,6 +139,11 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             os.fsync(f.fileno())
         _check_regular(target)  # again: it may have become one while the data was written
         os.replace(tmp, target)
+    except OSError as e:
+        named = _naming(e, target, tmp)
+        if named is e:
+            raise
+        raise named from e
     finally:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
@@ -154,10 +167,13 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
             os.fsync(f.fileno())
         _check_regular(target)  # again: it may have become one while the data was written
         os.replace(tmp, target)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
-        raise
+        named = _naming(e, target, tmp) if isinstance(e, OSError) else e
+        if named is e:
+            raise
+        raise named from e
     _fsync_folder(os.path.dirname(target) or ".")
 
 

@@ -36,6 +36,7 @@ from sb3_r2.baselines.runner import (
     recording_interrupts,
     solve_to_file,
 )
+from sb3_r2.common.disk_space import DiskFullError, disk_full_message, is_disk_full
 from sb3_r2.common.files import check_writable
 from sb3_r2.common.interrupts import STOP_SIGNALS, mark_command_process
 from sb3_r2.common.selection import SEARCH_KINDS
@@ -283,6 +284,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
             say = _model_line(args, instances)
             sols, kept = solve_to_file(args.out, instances, args.method, opts, progress=progress, jobs=args.jobs, on_start=say)
         except BaseException as e:
+            if is_disk_full(e) and not isinstance(e, DiskFullError):
+                kept = f"solved instances are kept in {part}, the same command resumes" if os.path.exists(part) else ""
+                raise DiskFullError(f"{disk_full_message(e)}; {kept or 'nothing was written'}", e.errno) from None
             if not (interrupted or _is_interrupt(e)):
                 raise
             for sig in STOP_SIGNALS:  # a second Ctrl-C does not cut the message short (the handlers are restored after)
@@ -355,6 +359,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (InstanceFileError, MissingDependencyError, CliError, FileNotFoundError, ValueError) as e:
         print(f"sb3-r2 {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:
+        if not is_disk_full(e):
+            raise
+        print(f"sb3-r2 {args.command}: error: {disk_full_message(e)}", file=sys.stderr)  # a full disk: not bad input
+        return 1
     except BaseException as e:
         if not _is_interrupt(e):
             raise

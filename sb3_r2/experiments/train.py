@@ -23,6 +23,7 @@ import dataclasses
 import functools
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -30,6 +31,15 @@ from pathlib import Path
 from typing import Any
 
 from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
+from sb3_r2.common.disk_space import (
+    DiskFullError,
+    SpaceReserve,
+    check_free_space,
+    disk_full_message,
+    is_disk_full,
+    model_bytes_bound,
+    replay_bytes_bound,
+)
 from sb3_r2.common.files import atomic_path, check_writable, check_writable_folder
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
 from sb3_r2.common.paths import check_apart, is_inside, same_path
@@ -386,6 +396,29 @@ def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
     return save, ckpt_dir, replay
 
 
+def _check_space(args: argparse.Namespace, model: Any, save: Path, ckpt_dir: Path, replay: Path | None) -> list[Any]:
+    """Before training: room for one checkpoint set and the final files on each file system they go to (upper bounds,
+    :mod:`sb3_r2.common.disk_space`). A run without checkpoints keeps the final files' room until it writes them
+    (:class:`~sb3_r2.common.disk_space.SpaceReserve`): nothing else would hold its training if that save failed.
+
+    :return: the reserves, to release just before the final save.
+    :raises ValueError: one line, when a file system has not enough room.
+    """
+    model_b, replay_b = model_bytes_bound(model), replay_bytes_bound(model)
+    final = [(save, model_b, "the model")] + ([(replay, replay_b, "the replay")] if replay is not None else [])
+    checkpoints = [(ckpt_dir, model_b + replay_b, "one checkpoint set")] if args.checkpoint_every else []
+    check_free_space([*final, *checkpoints])
+    return [] if args.checkpoint_every else [SpaceReserve(path, size) for path, size, _ in final]
+
+
+def _unsaved_line(first: OSError, last: OSError, checkpoint: TrainingCheckpoint) -> str:
+    """The line of a final save that found no room (``first``: what failed first, a checkpoint or this save)."""
+    what = disk_full_message(first) + ("" if first is last else f", nor {disk_full_message(last)}")
+    if checkpoint.exists():
+        return f"{what}: continue exactly from the last completed iteration with --resume {checkpoint.folder}"
+    return f"{what}: the model was not written, and with no checkpoint this run's training is lost"
+
+
 def run(args: argparse.Namespace) -> int:
     if args.resume and args.init_model:
         raise ValueError("--resume and --init-model exclude each other: --resume continues a run, --init-model starts one")
@@ -479,6 +512,7 @@ def run(args: argparse.Namespace) -> int:
             device=args.device,
         )
     checkpoint = TrainingCheckpoint(ckpt_dir)
+    reserves = _check_space(args, model, save, ckpt_dir, replay_path)
     t0 = {clock: f() for clock, f in CLOCKS.items()}
 
     def write_checkpoint(m: Any) -> None:
@@ -491,6 +525,7 @@ def run(args: argparse.Namespace) -> int:
     # --total-timesteps is the run's total: a resumed run plays what is left, so it ends where the
     # uninterrupted one would
     todo = args.total_timesteps - (model.num_timesteps if args.resume else 0)
+    full: OSError | None = None  # a checkpoint that found no room: training stops there
     with _StopOnSignal() as stop:
         callbacks.append(_stop_callback(stop))
         try:
@@ -510,20 +545,34 @@ def run(args: argparse.Namespace) -> int:
             # a second signal raised inside a numba kernel surfaces as "returned a result with an exception set"
             if stop.received is None:
                 raise
+        except OSError as e:
+            if not is_disk_full(e):
+                raise
+            full = e  # the previous checkpoint is whole (each file is written aside, then renamed)
         # from here a second signal waits for the files (and the handlers stay until the run returns): the
         # model is written whole, and the run ends with the one-line message and 130/143
         stop.saving = True
         if stop.received is not None:
             print(f"sb3-r2 train: interrupted ({signal.Signals(stop.received).name}), saving the model as it is")
         stopped_before_save = stop.received is not None
-        with atomic_path(save) as tmp:
-            model.save(tmp)
-        if replay_path is not None:
-            with atomic_path(replay_path) as tmp:
-                model.save_replay_buffer(tmp)
+        for reserve in reserves:  # the room kept for these files
+            reserve.release()
+        try:
+            with atomic_path(save) as tmp:
+                model.save(tmp)
+            if replay_path is not None:
+                with atomic_path(replay_path) as tmp:
+                    model.save_replay_buffer(tmp)
+        except OSError as e:
+            if not is_disk_full(e):
+                raise
+            raise DiskFullError(_unsaved_line(full or e, e, checkpoint), e.errno) from None
         if stop.received is not None and not stopped_before_save:
             print(f"sb3-r2 train: interrupted ({signal.Signals(stop.received).name}) while saving the model")
         status = 0 if stop.received is None else stop.exit_status
+        if full is not None:
+            status = status or 1
+            print(f"sb3-r2 train: error: {disk_full_message(full)}: stopped, and saved the model as it is", file=sys.stderr)
         resumed_own = resume_ckpt and Path(args.resume).resolve() == ckpt_dir.resolve()
         if status == 0 and (args.checkpoint_every or resumed_own):
             checkpoint.remove()  # the run is complete: the model (and --save-replay) hold its final state
