@@ -265,3 +265,27 @@ def test_train_without_checkpoints_saves_its_model_after_the_tmpfs_filled_up(tmp
     assert (tmp_path / "rc.txt").read_text().strip() == "0", err
     model = R2Zero.load(tmp_path / "m.zip", device="cpu")
     assert model.num_timesteps > 0
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs"), [("BinPack2D-v0", {"n_items": 3}), ("BinPack3D-v0", {"n_items": 4}), ("TSP-v0", {"n_cities": 5})]
+)
+def test_the_size_bounds_hold_for_a_full_replay(env_id, kwargs):
+    """:func:`model_bytes_bound` and :func:`replay_bytes_bound`, taken before training, bound the files written
+    once ``D`` is full (more games played than it keeps) and Adam has state."""
+    import io
+
+    import gymnasium as gym
+
+    env = gym.make(f"sb3_r2:{env_id}", **kwargs)
+    model = R2Zero(
+        "SetPolicy", env, seed=1, device="cpu", n_simulations=3, episodes_per_iteration=3, gradient_steps=2, batch_size=4,
+        replay_games=4, policy_kwargs={"embed_dim": 8, "head_dim": 8},
+    )  # fmt: skip
+    model_bound, replay_bound = disk_space.model_bytes_bound(model), disk_space.replay_bytes_bound(model)
+    model.learn(3 * 3 * next(iter(kwargs.values())))  # 3 iterations of 3 games: 9 games, 4 kept
+    assert model.replay_buffer.n_games == 4
+    files = io.BytesIO(), io.BytesIO()
+    model.save(files[0])
+    model.save_replay_buffer(files[1])
+    assert files[0].tell() <= model_bound and files[1].tell() <= replay_bound

@@ -112,7 +112,8 @@ def replay_bytes_bound(model: Any) -> int:
     k = math.prod(space.spaces["action_mask"].shape) if hasattr(space, "spaces") and "action_mask" in space.spaces else 0
     per_move += 4 * k  # the policy target
     base = model.env.envs[0].unwrapped if hasattr(model.env, "envs") else model.env.unwrapped
-    moves = int(getattr(base, "n_items", 0) or getattr(base, "n_cities", 0) or 1)
+    items = space.spaces.get("item_features") if hasattr(space, "spaces") else None
+    moves = int(getattr(base, "n_items", 0) or getattr(base, "n_cities", 0) or (items.shape[0] if items is not None else 1))
     return int(model.replay_games) * moves * per_move + (64 << 10)
 
 
