@@ -4,7 +4,7 @@
 and the final files (:func:`check_free_space`, with the upper bounds of :func:`model_bytes_bound` and
 :func:`replay_bytes_bound`), and a run without checkpoints (``--checkpoint-every 0``), whose whole training would
 otherwise be lost at a failed final save, holds that room as a preallocated file (:class:`SpaceReserve`) that it
-gives back just before the save. Standard library only, but for the bounds, which read the model.
+gives back just before the save. Standard library and numpy only (the bounds read the model they are given).
 """
 
 from __future__ import annotations
@@ -12,13 +12,14 @@ from __future__ import annotations
 import atexit
 import contextlib
 import errno
-import io
 import math
 import os
 import re
 import shutil
 from collections.abc import Sequence
 from typing import Any
+
+import numpy as np
 
 __all__ = [
     "DiskFullError",
@@ -91,13 +92,15 @@ def check_free_space(needs: Sequence[tuple[str | os.PathLike, int, str]]) -> Non
 
 
 def model_bytes_bound(model: Any) -> int:
-    """An upper bound of the size of ``model.save``'s file at any point of training: the file as it is now, plus the
-    Adam state (two tensors per parameter) it holds after the first update, plus 64 KiB for the counters and the
-    ranked-reward buffer."""
-    buf = io.BytesIO()
-    model.save(buf)
+    """An upper bound of the size of ``model.save``'s file at any point of training, from the model's sizes (nothing
+    is written): the parameters three times (the network, and Adam's two moments after the first update), the
+    observation space's bounds four times (pickled in base64 in the settings, low and high), and 256 KiB for the
+    rest (settings, counters, the ranked-reward buffer, zip and torch headers)."""
     params = sum(p.numel() * p.element_size() for p in model.policy.parameters())
-    return buf.tell() + 2 * params + (64 << 10)
+    space = model.observation_space
+    boxes = space.spaces.values() if hasattr(space, "spaces") else [space]
+    bounds = sum(2 * math.prod(b.shape) * np.dtype(b.dtype).itemsize for b in boxes if getattr(b, "shape", None))
+    return 3 * params + 4 * bounds + (256 << 10)
 
 
 def replay_bytes_bound(model: Any) -> int:
