@@ -12,8 +12,7 @@ would (same network after the same iterations), even after ``kill -9``. Ctrl-C (
 the next move and save the model as it is (exit 130 and 143); the checkpoint stays for ``--resume``. A
 second signal stops training at once, but waits for the model while it is being saved, and one during the
 process's exit does not change its status. A run that ends normally writes ``--save`` and removes its
-checkpoint (only the files it wrote there: a manifest lists them). Every output path (``--tensorboard-log`` too) is
-checked before training starts, alone and against the others and the inputs.
+checkpoint (only the files it wrote there). Every output path is checked before training (:mod:`.train_outputs`).
 """
 
 from __future__ import annotations
@@ -23,7 +22,6 @@ import dataclasses
 import functools
 import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -31,19 +29,10 @@ from pathlib import Path
 from typing import Any
 
 from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
-from sb3_r2.common.disk_space import (
-    DiskFullError,
-    SpaceReserve,
-    check_free_space,
-    disk_full_message,
-    is_disk_full,
-    model_bytes_bound,
-    replay_bytes_bound,
-)
-from sb3_r2.common.files import atomic_path, check_writable, check_writable_folder
+from sb3_r2.common.files import check_writable, check_writable_folder
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
-from sb3_r2.common.paths import check_apart, is_inside, same_path
 from sb3_r2.experiments.argtypes import ARG_TYPES, non_negative_float, non_negative_int, positive_int
+from sb3_r2.experiments.train_outputs import check_apart, check_space, learn_or_disk_full, save_final
 from sb3_r2.r2zero.config import config_fields
 
 __all__ = ["add_arguments", "run"]
@@ -306,48 +295,6 @@ def _check_file(path: Path, flag: str, given: str) -> None:
     check_writable(path)
 
 
-def _check_apart(args: argparse.Namespace, save: Path, ckpt_dir: Path) -> None:
-    """Before any folder is made: no output of the run is another (as written, suffixes added: ``--save m.npz
-    --save-replay m.npz`` would replace the model with the replay), nor a file it reads (but ``--save`` may replace
-    ``--resume`` or ``--init-model``, and ``--save-replay`` ``--load-replay``: a run continued in place), and, when
-    the run keeps a checkpoint, ``--save`` and ``--save-replay`` are not inside the checkpoint folder.
-
-    :raises ValueError: one line naming both paths.
-    """
-    resume_file = args.resume is not None and os.path.isfile(args.resume)
-    uses_ckpt = bool(args.checkpoint_every) or (
-        args.resume is not None and os.path.isdir(args.resume) and same_path(args.resume, ckpt_dir)
-    )
-    files = [("--save", save)] + ([("--save-replay", _npz_path(args.save_replay))] if args.save_replay else [])
-    outputs: list[tuple[str, str | os.PathLike]] = list(files)
-    if uses_ckpt or args.checkpoint_dir:
-        outputs.append(("--checkpoint-dir" if args.checkpoint_dir else "the checkpoint folder", ckpt_dir))
-    if args.tensorboard_log or args.wandb:
-        tb_flag = "--tensorboard-log" if args.tensorboard_log else "the wandb tensorboard folder"
-        outputs.append((tb_flag, args.tensorboard_log or "runs"))
-    if args.wandb:
-        outputs.append(("the wandb model folder", "models"))
-    inputs = [
-        (flag, given)
-        for flag, given in (
-            ("--resume", args.resume if resume_file else None),
-            ("--load-replay", args.load_replay),
-            ("--init-model", args.init_model),
-            ("--eval-instances", args.eval_instances),
-        )
-        if given
-    ]
-    check_apart(
-        outputs, inputs, may_replace=(("--save", "--resume"), ("--save", "--init-model"), ("--save-replay", "--load-replay"))
-    )
-    for flag, path in files if uses_ckpt else ():
-        if is_inside(path, ckpt_dir):
-            raise ValueError(
-                f"{flag} {path} is inside the checkpoint folder {ckpt_dir}, which the run removes when it ends: "
-                "write it elsewhere, or pass another --checkpoint-dir"
-            )
-
-
 def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
     """Check every output path before anything is trained; returns the model, checkpoint and replay paths
     (the checkpoint folder even with ``--checkpoint-every 0``: a run resumed from it removes it at the end).
@@ -359,7 +306,7 @@ def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
             raise ValueError(f"{flag}: the path is empty")
     save = _model_path(args.save)
     ckpt_dir = Path(args.checkpoint_dir) if args.checkpoint_dir else save.with_name(save.stem + ".ckpt")
-    _check_apart(args, save, ckpt_dir)
+    check_apart(args, save, ckpt_dir, _npz_path(args.save_replay) if args.save_replay else None)
     _check_file(save, "--save", args.save)
     if args.checkpoint_every:
         if os.path.lexists(ckpt_dir) and not os.path.isdir(ckpt_dir):
@@ -394,29 +341,6 @@ def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
     if args.eval_instances is not None and not os.path.isfile(args.eval_instances):
         raise ValueError(f"--eval-instances {args.eval_instances}: no such file")
     return save, ckpt_dir, replay
-
-
-def _check_space(args: argparse.Namespace, model: Any, save: Path, ckpt_dir: Path, replay: Path | None) -> list[Any]:
-    """Before training: room for one checkpoint set and the final files on each file system they go to (upper bounds,
-    :mod:`sb3_r2.common.disk_space`). A run without checkpoints keeps the final files' room until it writes them
-    (:class:`~sb3_r2.common.disk_space.SpaceReserve`): nothing else would hold its training if that save failed.
-
-    :return: the reserves, to release just before the final save.
-    :raises ValueError: one line, when a file system has not enough room.
-    """
-    model_b, replay_b = model_bytes_bound(model), replay_bytes_bound(model)
-    final = [(save, model_b, "the model")] + ([(replay, replay_b, "the replay")] if replay is not None else [])
-    checkpoints = [(ckpt_dir, model_b + replay_b, "one checkpoint set")] if args.checkpoint_every else []
-    check_free_space([*final, *checkpoints])
-    return [] if args.checkpoint_every else [SpaceReserve(path, size) for path, size, _ in final]
-
-
-def _unsaved_line(first: OSError, last: OSError, checkpoint: TrainingCheckpoint) -> str:
-    """The line of a final save that found no room (``first``: what failed first, a checkpoint or this save)."""
-    what = disk_full_message(first) + ("" if first is last else f", nor {disk_full_message(last)}")
-    if checkpoint.exists():
-        return f"{what}: continue exactly from the last completed iteration with --resume {checkpoint.folder}"
-    return f"{what}: the model was not written, and with no checkpoint this run's training is lost"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -512,7 +436,7 @@ def run(args: argparse.Namespace) -> int:
             device=args.device,
         )
     checkpoint = TrainingCheckpoint(ckpt_dir)
-    reserves = _check_space(args, model, save, ckpt_dir, replay_path)
+    reserves = check_space(args, model, save, ckpt_dir, replay_path)
     t0 = {clock: f() for clock, f in CLOCKS.items()}
 
     def write_checkpoint(m: Any) -> None:
@@ -525,12 +449,13 @@ def run(args: argparse.Namespace) -> int:
     # --total-timesteps is the run's total: a resumed run plays what is left, so it ends where the
     # uninterrupted one would
     todo = args.total_timesteps - (model.num_timesteps if args.resume else 0)
-    full: OSError | None = None  # a checkpoint that found no room: training stops there
+    full = None  # a write that found the disk full stopped training
     with _StopOnSignal() as stop:
         callbacks.append(_stop_callback(stop))
         try:
             if todo > 0:
-                model.learn(
+                full = learn_or_disk_full(
+                    model,
                     todo,
                     callback=callbacks,
                     log_interval=args.log_interval,
@@ -545,34 +470,16 @@ def run(args: argparse.Namespace) -> int:
             # a second signal raised inside a numba kernel surfaces as "returned a result with an exception set"
             if stop.received is None:
                 raise
-        except OSError as e:
-            if not is_disk_full(e):
-                raise
-            full = e  # the previous checkpoint is whole (each file is written aside, then renamed)
         # from here a second signal waits for the files (and the handlers stay until the run returns): the
         # model is written whole, and the run ends with the one-line message and 130/143
         stop.saving = True
         if stop.received is not None:
             print(f"sb3-r2 train: interrupted ({signal.Signals(stop.received).name}), saving the model as it is")
         stopped_before_save = stop.received is not None
-        for reserve in reserves:  # the room kept for these files
-            reserve.release()
-        try:
-            with atomic_path(save) as tmp:
-                model.save(tmp)
-            if replay_path is not None:
-                with atomic_path(replay_path) as tmp:
-                    model.save_replay_buffer(tmp)
-        except OSError as e:
-            if not is_disk_full(e):
-                raise
-            raise DiskFullError(_unsaved_line(full or e, e, checkpoint), e.errno) from None
+        save_final(model, save, replay_path, reserves=reserves, full=full, checkpoint=checkpoint)
         if stop.received is not None and not stopped_before_save:
             print(f"sb3-r2 train: interrupted ({signal.Signals(stop.received).name}) while saving the model")
-        status = 0 if stop.received is None else stop.exit_status
-        if full is not None:
-            status = status or 1
-            print(f"sb3-r2 train: error: {disk_full_message(full)}: stopped, and saved the model as it is", file=sys.stderr)
+        status = (0 if stop.received is None else stop.exit_status) or int(full is not None)
         resumed_own = resume_ckpt and Path(args.resume).resolve() == ckpt_dir.resolve()
         if status == 0 and (args.checkpoint_every or resumed_own):
             checkpoint.remove()  # the run is complete: the model (and --save-replay) hold its final state
