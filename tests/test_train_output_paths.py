@@ -174,12 +174,22 @@ def test_a_set_listed_before_it_is_written_is_removed_after_a_kill(tmp_path, mon
     )
 
 
-def test_a_crafted_manifest_cannot_name_other_files(tmp_path):
+@pytest.mark.parametrize(
+    "manifest",
+    [
+        json.dumps({"format": 1, "files": ["notes.txt", "../precious.zip", "PRECIOUS", "iter-000001.zip"]}),
+        json.dumps({"format": 1, "files": 5}),
+        json.dumps({"files": {"notes.txt": 1}}),
+        json.dumps(["notes.txt"]),
+        "[" * 100_000,
+        "not json",
+    ],
+)
+def test_a_crafted_manifest_cannot_name_other_files(tmp_path, manifest):
     ckpt = TrainingCheckpoint(tmp_path / "c")
     ckpt.write(_FakeModel(1))
     (tmp_path / "c" / "notes.txt").write_text("mine")
     (tmp_path / "precious.zip").write_text("mine")
-    names = ["notes.txt", "../precious.zip", str(tmp_path / "precious.zip"), "iter-000001.zip"]
-    (tmp_path / "c" / MANIFEST_NAME).write_text(json.dumps({"format": 1, "files": names}))
-    ckpt.remove()
+    (tmp_path / "c" / MANIFEST_NAME).write_text(manifest.replace("PRECIOUS", str(tmp_path / "precious.zip")))
+    ckpt.remove()  # the set progress.json names goes; nothing the manifest names but a set file of this folder
     assert [p.name for p in (tmp_path / "c").iterdir()] == ["notes.txt"] and (tmp_path / "precious.zip").exists()

@@ -140,11 +140,12 @@ class TrainingCheckpoint:
         the sets' own pattern only; none when the file is missing or unreadable (nothing is removed on its word)."""
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
+        except (OSError, ValueError, RecursionError):
             return set()
         if not isinstance(data, dict):
             return set()
-        names = [n for key in keys for n in (data.get(key) if key == "files" else [data.get(key)]) or ()]
+        listed = data.get("files") if "files" in keys else None
+        names = [*(listed if isinstance(listed, list) else []), *(data.get(key) for key in keys if key != "files")]
         return {n for n in names if isinstance(n, str) and _SET_NAME.fullmatch(n)}
 
     def _written(self) -> set[str]:
