@@ -32,7 +32,7 @@ __all__ = [
 ]
 
 #: the errors of a write that found no room: the device, the user's quota, the largest file allowed
-DISK_FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
+DISK_FULL_ERRNOS = frozenset({errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC), errno.EFBIG})
 _MIB = 1 << 20
 
 
