@@ -285,8 +285,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
             sols, kept = solve_to_file(args.out, instances, args.method, opts, progress=progress, jobs=args.jobs, on_start=say)
         except BaseException as e:
             if is_disk_full(e) and not isinstance(e, DiskFullError):
-                kept = f"solved instances are kept in {part}, the same command resumes" if os.path.exists(part) else ""
-                raise DiskFullError(f"{disk_full_message(e)}; {kept or 'nothing was written'}", e.errno) from None
+                left = f"solved instances are kept in {part}, the same command resumes" if os.path.exists(part) else ""
+                raise DiskFullError(f"{disk_full_message(e)}; {left or 'nothing was written'}", e.errno) from None
             if not (interrupted or _is_interrupt(e)):
                 raise
             for sig in STOP_SIGNALS:  # a second Ctrl-C does not cut the message short (the handlers are restored after)
