@@ -26,6 +26,7 @@ what a schema cannot say (unique ids, no key twice in an object).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -308,10 +309,28 @@ def save_solutions(path: str | os.PathLike, dim: int, solver: str, solutions: li
 
 
 def _append_line(path: str | os.PathLike, record: dict[str, Any]) -> None:
-    with open(path, "a", encoding="utf-8") as f:
-        f.write(json.dumps(record, allow_nan=False) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
+    """Append ``record`` as one line, whole or not at all: a write that fails midway (a full disk) is cut back, so no
+    torn line is left for the next append to continue.
+
+    :raises OSError: as the write failed, naming ``path``.
+    """
+    line = (json.dumps(record, allow_nan=False) + "\n").encode("utf-8")
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    try:
+        start = os.fstat(fd).st_size
+        try:
+            done = 0
+            while done < len(line):
+                done += os.write(fd, line[done:])
+            os.fsync(fd)
+        except BaseException as e:  # also Ctrl-C between two writes
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, start)
+            if isinstance(e, OSError) and e.filename is None:
+                raise OSError(e.errno, e.strerror, os.fspath(path)) from None
+            raise
+    finally:
+        os.close(fd)
 
 
 def append_solution(path: str | os.PathLike, s: Solution) -> None:
@@ -398,17 +417,20 @@ def open_appended_solutions(path: str | os.PathLike, dim: int, run: dict[str, An
     """Open ``path`` for a run described by ``run`` (what decides its packings, e.g. method and options): the
     solutions already there, after checking that its header names the same run. A new or empty file gets the
     header, and so does one holding only a header (a run that failed before its first solution keeps nothing a
-    corrected rerun would have to match). A file without a header (as written before headers existed) is trusted
-    as it is.
+    corrected rerun would have to match). A file holding solutions without a header is refused: nothing says which
+    run wrote them (another method's appends would be kept under this one's name).
 
-    :raises InstanceFileError: if the file was written by another run, or on a malformed line.
+    :raises InstanceFileError: if the file was written by another run, has no header, or on a malformed line.
     """
     run = json.loads(json.dumps(run, default=str, allow_nan=False))  # as it reads back: tuples become lists
     header, records = _read_appended(path)
     if not records:  # nothing to keep: whatever run wrote the header, this one starts the file afresh
         write_json_atomic(path, {"format": PARTIAL_FORMAT, "run": run}, trailing="\n")
         return []
-    if header is not None and header["run"] != run:
+    if header is None:
+        why = "is a solution, not the header naming the run that wrote the file: its solutions cannot be trusted, remove it"
+        raise _fail(path, "line 1", why)
+    if header["run"] != run:
         theirs, ours = _flat(header["run"]), _flat(run)
         diff = [
             f"{key} {json.dumps(theirs.get(key))} there, {json.dumps(ours.get(key))} here"

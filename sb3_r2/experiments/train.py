@@ -12,7 +12,7 @@ would (same network after the same iterations), even after ``kill -9``. Ctrl-C (
 the next move and save the model as it is (exit 130 and 143); the checkpoint stays for ``--resume``. A
 second signal stops training at once, but waits for the model while it is being saved, and one during the
 process's exit does not change its status. A run that ends normally writes ``--save`` and removes its
-checkpoint. Every output path (``--tensorboard-log`` too) is checked before training starts.
+checkpoint (only the files it wrote there). Every output path is checked before training (:mod:`.train_outputs`).
 """
 
 from __future__ import annotations
@@ -29,9 +29,10 @@ from pathlib import Path
 from typing import Any
 
 from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
-from sb3_r2.common.files import atomic_path, check_writable, check_writable_folder
+from sb3_r2.common.files import check_writable, check_writable_folder
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
 from sb3_r2.experiments.argtypes import ARG_TYPES, non_negative_float, non_negative_int, positive_int
+from sb3_r2.experiments.train_outputs import check_apart, check_space, learn_or_disk_full, save_final
 from sb3_r2.r2zero.config import config_fields
 
 __all__ = ["add_arguments", "run"]
@@ -304,8 +305,9 @@ def _check_output(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
         if given is not None and not given:
             raise ValueError(f"{flag}: the path is empty")
     save = _model_path(args.save)
-    _check_file(save, "--save", args.save)
     ckpt_dir = Path(args.checkpoint_dir) if args.checkpoint_dir else save.with_name(save.stem + ".ckpt")
+    check_apart(args, save, ckpt_dir, _npz_path(args.save_replay) if args.save_replay else None)
+    _check_file(save, "--save", args.save)
     if args.checkpoint_every:
         if os.path.lexists(ckpt_dir) and not os.path.isdir(ckpt_dir):
             raise ValueError(f"the checkpoint folder {ckpt_dir} is a file")
@@ -434,6 +436,7 @@ def run(args: argparse.Namespace) -> int:
             device=args.device,
         )
     checkpoint = TrainingCheckpoint(ckpt_dir)
+    reserves = check_space(args, model, save, ckpt_dir, replay_path)
     t0 = {clock: f() for clock, f in CLOCKS.items()}
 
     def write_checkpoint(m: Any) -> None:
@@ -446,11 +449,13 @@ def run(args: argparse.Namespace) -> int:
     # --total-timesteps is the run's total: a resumed run plays what is left, so it ends where the
     # uninterrupted one would
     todo = args.total_timesteps - (model.num_timesteps if args.resume else 0)
+    full = None  # a write that found the disk full stopped training
     with _StopOnSignal() as stop:
         callbacks.append(_stop_callback(stop))
         try:
             if todo > 0:
-                model.learn(
+                full = learn_or_disk_full(
+                    model,
                     todo,
                     callback=callbacks,
                     log_interval=args.log_interval,
@@ -471,14 +476,10 @@ def run(args: argparse.Namespace) -> int:
         if stop.received is not None:
             print(f"sb3-r2 train: interrupted ({signal.Signals(stop.received).name}), saving the model as it is")
         stopped_before_save = stop.received is not None
-        with atomic_path(save) as tmp:
-            model.save(tmp)
-        if replay_path is not None:
-            with atomic_path(replay_path) as tmp:
-                model.save_replay_buffer(tmp)
+        save_final(model, save, replay_path, reserves=reserves, full=full, checkpoint=checkpoint)
         if stop.received is not None and not stopped_before_save:
             print(f"sb3-r2 train: interrupted ({signal.Signals(stop.received).name}) while saving the model")
-        status = 0 if stop.received is None else stop.exit_status
+        status = (0 if stop.received is None else stop.exit_status) or int(full is not None)
         resumed_own = resume_ckpt and Path(args.resume).resolve() == ckpt_dir.resolve()
         if status == 0 and (args.checkpoint_every or resumed_own):
             checkpoint.remove()  # the run is complete: the model (and --save-replay) hold its final state
