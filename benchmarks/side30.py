@@ -29,6 +29,11 @@ instance as measured by the runner (``--jobs`` processes side by side share the 
 Example (the preview in docs/results.md)::
 
     python benchmarks/side30.py --out /work/runs/side30 --count 10 --cells 3d-20 2d-30 --figures docs/figures
+
+``--generator uniform`` runs the same cells on instances without a perfect packing instead (every item edge drawn
+uniformly in ``[--edge-min, --edge-max]``, default ``[2, 15]``, a side-30 scale; :mod:`sb3_r2.envs.generator`), in
+a folder of its own. On those, 1.0 is out of reach, so the report adds each method's mean volume utilisation (items'
+volume over the bin's, from the placements) in a table of its own, below the rewards.
 """
 
 from __future__ import annotations
@@ -42,13 +47,16 @@ from dataclasses import replace
 
 import numpy as np
 
-from sb3_r2.baselines import SolveOptions, score
+from sb3_r2.baselines import SolveOptions, score, utilisation
 from sb3_r2.baselines.runner import solve_to_file
+from sb3_r2.envs.generator import check_generator, generator_header
 from sb3_r2.envs.instances import load_solutions
 from sb3_r2.experiments.benchmark import test_set
 from sb3_r2.experiments.figures import box_plot, packing_pictures
 
 SIDE = 30
+#: edges of ``--generator uniform`` by default: a side-30 scale (20 items of mean edge 8.5 in 3D: total volume about 12,000)
+EDGES = (2, 15)
 CELLS = ["3d-10", "3d-20", "3d-30", "3d-50", "2d-10", "2d-20", "2d-30", "2d-50"]
 #: label -> (method, options over SolveOptions(), whether it gets R2's time)
 METHODS: dict[str, tuple[str, dict, bool]] = {
@@ -83,11 +91,18 @@ def _model(model_dir: str | None, dim: int, n: int) -> str | None:
     return path if os.path.exists(path) else None
 
 
+def _generator(args: argparse.Namespace) -> dict | None:
+    """The instance family of ``--generator`` (``None``: the cut sets of side 30, as before the flag existed)."""
+    if args.generator == "cut":
+        return None
+    return generator_header("uniform", edge_min=args.edge_min, edge_max=args.edge_max)
+
+
 def run_cells(args: argparse.Namespace) -> list[dict]:
     """Solve every (cell, method) not yet finished; the per-instance rows of every finished one."""
     rows = []
     for dim, n in args.cells:
-        inst = test_set(args.out, dim, n, args.count, args.seed, SIDE)
+        inst = test_set(args.out, dim, n, args.count, args.seed, SIDE, _generator(args))
         r2_seconds = None
         for label in args.methods:
             method, extra, timed = METHODS[label]
@@ -113,6 +128,7 @@ def run_cells(args: argparse.Namespace) -> list[dict]:
                 r2_seconds = max(0.1, float(np.mean([s.seconds for s in sols])))
             rows += [
                 {"dim": dim, "n_items": n, "method": label, "instance": s.id, "reward": score(s), "seconds": s.seconds}
+                | {"utilisation": utilisation(s)}
                 for s in sols
             ]
     return rows
@@ -125,9 +141,11 @@ def _wins(mine: dict[str, float], theirs: dict[str, float]) -> str:
     return f"{wins}/{len(common) - wins - losses}/{losses}" if common else ""
 
 
-def report(rows: list[dict], count: int, reference: str = "r2") -> str:
+def report(rows: list[dict], count: int, reference: str = "r2", generator: dict | None = None) -> str:
     """Per dim: mean (± std), optimal % and s/instance per method and size, then ``reference``'s wins / ties /
-    losses."""
+    losses; where the rows hold ``"utilisation"``, a table of the mean (± std) volume utilisation too.
+
+    :param generator: the instances' family, for the headings (``None``: cut from side 30)."""
     cells: dict[tuple, dict[str, tuple[float, float]]] = {}
     for r in rows:
         cells.setdefault((r["dim"], r["n_items"], r["method"]), {})[r["instance"]] = (r["reward"], r["seconds"])
@@ -135,7 +153,11 @@ def report(rows: list[dict], count: int, reference: str = "r2") -> str:
     for dim in sorted({r["dim"] for r in rows}, reverse=True):
         sizes = sorted({n for d, n, _ in cells if d == dim})
         methods = [m for m in METHODS if any((dim, n, m) in cells for n in sizes)]
-        lines += [f"### {dim}D, side {SIDE} (total {'volume 27,000' if dim == 3 else 'area 900'})", ""]
+        if generator is None or generator.get("name") == "cut":
+            lines += [f"### {dim}D, side {SIDE} (total {'volume 27,000' if dim == 3 else 'area 900'})", ""]
+        else:
+            lo, hi = generator.get("edge_min"), generator.get("edge_max")
+            lines += [f"### {dim}D, {generator['name']} item edges in [{lo}, {hi}] (no perfect packing known)", ""]
         lines += ["mean reward (± std) · optimal % · seconds per instance", ""]
         lines += ["| method | " + " | ".join(f"{n} items" for n in sizes) + " |", "|---" * (len(sizes) + 1) + "|"]
         for m in methods:
@@ -149,6 +171,8 @@ def report(rows: list[dict], count: int, reference: str = "r2") -> str:
                 sec = np.mean([v[1] for v in got.values()])
                 out.append(f"{rew.mean():.3f} (± {rew.std():.3f}) · {100 * np.mean(rew >= 1 - 1e-9):.0f}% · {sec:.2f} s")
             lines.append(f"| {m} | " + " | ".join(out) + " |")
+        if any("utilisation" in r for r in rows if r["dim"] == dim):
+            lines += _utilisation_table(rows, dim, sizes, methods)
         lines += ["", f"{reference} against each method, wins / ties / losses per instance", ""]
         header = f"| {reference} against | " + " | ".join(f"{n} items" for n in sizes) + " |"
         lines += [header, "|---" * (len(sizes) + 1) + "|"]
@@ -163,6 +187,20 @@ def report(rows: list[dict], count: int, reference: str = "r2") -> str:
         counts = sorted({len(v) for (d, _, _), v in cells.items() if d == dim})
         lines += ["", f"instances per cell: {', '.join(map(str, counts))} (of --count {count})", ""]
     return "\n".join(lines)
+
+
+def _utilisation_table(rows: list[dict], dim: int, sizes: list[int], methods: list[str]) -> list[str]:
+    """Lines of the table of mean (± std) volume utilisation per method and size."""
+    got: dict[tuple, list[float]] = {}
+    for r in rows:
+        if r["dim"] == dim and "utilisation" in r:
+            got.setdefault((r["n_items"], r["method"]), []).append(r["utilisation"])
+    lines = ["", "mean volume utilisation (± std): items' volume over the bin's, from the placements", ""]
+    lines += ["| method | " + " | ".join(f"{n} items" for n in sizes) + " |", "|---" * (len(sizes) + 1) + "|"]
+    for m in methods:
+        cells = [np.array(got[(n, m)]) if (n, m) in got else None for n in sizes]
+        lines.append(f"| {m} | " + " | ".join("" if u is None else f"{u.mean():.3f} (± {u.std():.3f})" for u in cells) + " |")
+    return lines
 
 
 def figures(out: str, rows: list[dict], folder: str) -> list[str]:
@@ -215,6 +253,14 @@ def main(argv: list[str] | None = None) -> int:
         "--reference", choices=list(METHODS), default="r2", help="the method whose time the timed methods get and whose "
         "wins are counted (default: r2)"
     )
+    p.add_argument(
+        "--generator",
+        choices=("cut", "uniform"),
+        default="cut",
+        help="instances: cut from a side-30 square/cube (default), or uniform edges in [--edge-min, --edge-max]",
+    )
+    p.add_argument("--edge-min", type=int, default=EDGES[0], help=f"--generator uniform: least edge (default: {EDGES[0]})")
+    p.add_argument("--edge-max", type=int, default=EDGES[1], help=f"--generator uniform: largest edge (default: {EDGES[1]})")
     p.add_argument("--seed", type=int, default=0, help="the benchmark's --seed (default: 0)")
     p.add_argument("--workers", type=int, default=1, help="CP-SAT workers (default: 1, one core as R2)")
     p.add_argument("--jobs", type=int, default=1, help="instances solved side by side (default: 1)")
@@ -222,6 +268,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--figures", default=None, help="folder for side30_{d}d.png and side30_packings.png")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
+    if args.generator == "uniform":
+        try:
+            check_generator("uniform", 2, 1, edge_min=args.edge_min, edge_max=args.edge_max)
+        except ValueError as e:
+            p.error(str(e))
     rows = run_cells(args)
     if not rows:
         return 0
@@ -229,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    text = report(rows, args.count, args.reference)
+    text = report(rows, args.count, args.reference, _generator(args))
     with open(os.path.join(args.out, "side30.md"), "w") as f:
         f.write(text)
     print(text)

@@ -47,6 +47,7 @@ __all__ = [
     "orientations",
     "packing_cost",
     "packing_reward",
+    "packing_utilisation",
     "total_volume",
 ]
 
@@ -170,6 +171,24 @@ def packing_reward(items: np.ndarray, positions: np.ndarray, sizes: np.ndarray) 
     dim = items.shape[1]
     extents = (np.asarray(positions, dtype=np.int64) + np.asarray(sizes, dtype=np.int64)).max(axis=0)
     return float(ideal_cost(total_volume(items), dim) / bin_cost(extents))
+
+
+def packing_utilisation(positions: np.ndarray, sizes: np.ndarray) -> float:
+    """Volume utilisation of a complete packing: the items' total area/volume over that of the minimal bin around
+    them (the box from the origin to the far corner of the placements); 1.0 exactly on a packing without gaps.
+
+    Reported beside ``C*/C`` because the packing literature compares it (Attend2Pack's random-box table, Zhang et
+    al. 2021) and because it stays meaningful where ``C*`` (an ideal square/cube) cannot be reached. Exact integer
+    arithmetic up to the final division.
+
+    :param positions: corners, shape ``(N, dim)``.
+    :param sizes: rotated sizes, shape ``(N, dim)``.
+    """
+    pos, siz = np.asarray(positions, dtype=np.int64), np.asarray(sizes, dtype=np.int64)
+    if len(siz) == 0:
+        raise ValueError("a packing of no items has no utilisation")
+    extents = (pos + siz).max(axis=0).tolist()
+    return total_volume(siz) / math.prod(int(e) for e in extents)
 
 
 @nb.njit(cache=True, nogil=True)

@@ -7,6 +7,12 @@ Formats (other tools read them, so the shapes are fixed)::
      "solutions": [{"id": "i0", "placements": [{"item": 0, "position": [x, y], "size": [sx, sy]}],
                     "reward": 0.93, "seconds": 0.01}]}
 
+An instances file may name the family its instances were drawn from (:mod:`sb3_r2.envs.generator`)::
+
+    "generator": {"name": "uniform", "edge_min": 2, "edge_max": 15}    # or {"name": "cut", "side": 10}
+
+and a file without it (as written before the field existed) reads as ``{"name": "cut"}``.
+
 Every file carries a ``"problem"`` field, ``"binpack"`` here; a file without one (as written before the TSP
 family existed) is a bin-packing file. TSP files (``"problem": "tsp"``) are read by :mod:`sb3_r2.envs.tsp.instances`,
 and :func:`problem_of` tells the two apart.
@@ -88,11 +94,14 @@ class InstanceSet:
     :param dim: 2 or 3.
     :param items: one ``(N_i, dim)`` int64 array per instance.
     :param ids: one id per instance.
+    :param generator: the family the instances were drawn from
+        (:func:`~sb3_r2.envs.generator.generator_header`), ``None`` where unknown (not written to the file then).
     """
 
     dim: int
     items: list[np.ndarray]
     ids: list[str] = field(default_factory=list)
+    generator: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if not self.ids:
@@ -247,6 +256,27 @@ def _read_json(path: str | os.PathLike, fmt: str, *, problem: str = "binpack") -
     return data
 
 
+#: the instance families a file's ``"generator"`` header names, and the integer fields each has
+_GENERATOR_FIELDS = {"cut": ("side",), "uniform": ("edge_min", "edge_max"), "mixed": ("side", "edge_min", "edge_max")}
+
+
+def _parse_generator(path: str | os.PathLike, raw: Any) -> dict[str, Any]:
+    """The ``"generator"`` header, checked; ``{"name": "cut"}`` when absent (files written before it existed)."""
+    if raw is None:
+        return {"name": "cut"}
+    if not isinstance(raw, dict) or raw.get("name") not in _GENERATOR_FIELDS:
+        names = ", ".join(_GENERATOR_FIELDS)
+        raise _fail(path, "generator", f"is {_short(raw)}, expected an object whose name is one of {names}")
+    for key in _GENERATOR_FIELDS[raw["name"]]:
+        v = raw.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_ITEM_SIDE):
+            raise _fail(path, "generator", f"its {key} is {_short(v)}, expected an integer in [1, {MAX_ITEM_SIDE}]")
+    lo, hi = raw.get("edge_min"), raw.get("edge_max")
+    if lo is not None and hi is not None and lo > hi:
+        raise _fail(path, "generator", f"its edge_min {lo} is above its edge_max {hi}")
+    return dict(raw)
+
+
 def load_instances(path: str | os.PathLike) -> InstanceSet:
     """Read and validate an instances file.
 
@@ -269,15 +299,16 @@ def load_instances(path: str | os.PathLike) -> InstanceSet:
         ids.append(iid)
     if len(set(ids)) != len(ids):
         raise _fail(path, "", "instance ids are not unique")
-    return InstanceSet(dim=dim, items=items, ids=ids)
+    return InstanceSet(dim=dim, items=items, ids=ids, generator=_parse_generator(path, data.get("generator")))
 
 
 def save_instances(path: str | os.PathLike, instances: InstanceSet) -> None:
-    """Write an instances file."""
+    """Write an instances file (with its ``"generator"`` header when ``instances.generator`` is set)."""
     data = {
         "format": INSTANCES_FORMAT,
         "problem": "binpack",
         "dim": instances.dim,
+        **({"generator": instances.generator} if instances.generator is not None else {}),
         "instances": [{"id": i, "items": np.asarray(x).tolist()} for i, x in zip(instances.ids, instances.items)],
     }
     write_json_atomic(path, data)

@@ -18,6 +18,7 @@ import numpy as np
 
 from sb3_r2.baselines.tsp import TSP_METHODS
 from sb3_r2.common.episodes import play
+from sb3_r2.envs.geometry import packing_utilisation
 
 __all__ = [
     "GUMBEL_DEFAULT_SIMULATIONS",
@@ -33,6 +34,7 @@ __all__ = [
     "method_defaults",
     "play",
     "score",
+    "utilisation",
 ]
 
 #: simulations per move of ``sb3-r2 solve --search gumbel`` when ``--simulations`` is not given (PUCT's stay 300).
@@ -139,6 +141,15 @@ def score(solution: Any) -> float:
     """The paper's scoring of a solution (a :class:`~sb3_r2.envs.instances.Solution`): a solver that found
     no feasible packing in time (``extra["feasible"] is False``, its fallback packing) gets 0."""
     return 0.0 if solution.extra.get("feasible", True) is False else float(solution.reward)
+
+
+def utilisation(solution: Any) -> float:
+    """Volume utilisation of a solution, recomputed from its placements
+    (:func:`~sb3_r2.envs.geometry.packing_utilisation`); 0, as in :func:`score`, for a solver's fallback packing
+    (``extra["feasible"] is False``)."""
+    if solution.extra.get("feasible", True) is False:
+        return 0.0
+    return packing_utilisation(solution.positions, solution.sizes)
 
 
 class MissingDependencyError(ImportError):

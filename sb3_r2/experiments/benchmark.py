@@ -48,7 +48,7 @@ import numpy as np
 from sb3_r2.baselines import METHODS, SolveOptions, score
 from sb3_r2.baselines.runner import describe_model_choice, model_path, solve_to_file
 from sb3_r2.common.files import write_json_atomic
-from sb3_r2.envs.generator import generate
+from sb3_r2.envs.generator import generate, generate_set, generator_header
 from sb3_r2.envs.instances import (
     InstanceSet,
     load_instances,
@@ -104,9 +104,16 @@ def check_settings(out: str, settings: dict) -> None:
     write_json_atomic(path, settings)
 
 
-def test_set(out: str, dim: int, n: int, count: int, seed: int, side: int = DEFAULT_SIDE) -> InstanceSet:
-    """The cell's instances, generated once and then read back (so reruns use the same set)."""
+def test_set(
+    out: str, dim: int, n: int, count: int, seed: int, side: int = DEFAULT_SIDE, generator: dict | None = None
+) -> InstanceSet:
+    """The cell's instances, generated once and then read back (so reruns use the same set).
+
+    :param generator: the family (:func:`sb3_r2.envs.generator.generator_header`); ``None``: cut from side ``side``,
+        the sets of earlier versions. A file of another family is refused.
+    """
     path = os.path.join(out, "instances", f"{dim}d_{n}.json")
+    want = generator if generator is not None else generator_header("cut", side)
     if os.path.exists(path):
         inst = load_instances(path)
         if len(inst) != count:
@@ -114,9 +121,17 @@ def test_set(out: str, dim: int, n: int, count: int, seed: int, side: int = DEFA
                 f"{path} holds {len(inst)} instances, not --count {count}: its finished cells would be mixed with "
                 f"new ones; use --count {len(inst)} or another --out"
             )
+        got = inst.generator or {"name": "cut"}
+        # a file written before the header existed says only "cut": it is the cut set of its settings
+        if any(got.get(k, v) != v for k, v in want.items()):
+            raise ValueError(f"{path} holds instances of generator {got}, not {want}: use another --out")
         return inst
     rng = np.random.default_rng(_cell_seed(seed, dim, n))
-    inst = InstanceSet(dim, [generate(dim, n, side, rng) for _ in range(count)], [f"{dim}d-{n}-{k}" for k in range(count)])
+    if want["name"] == "cut":
+        items = [generate(dim, n, side, rng) for _ in range(count)]
+    else:
+        items = generate_set(want, dim, n, count, rng)
+    inst = InstanceSet(dim, items, [f"{dim}d-{n}-{k}" for k in range(count)], generator=want)
     save_instances(path, inst)
     return inst
 

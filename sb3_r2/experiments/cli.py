@@ -39,7 +39,7 @@ from sb3_r2.baselines.runner import (
 from sb3_r2.common.files import check_writable
 from sb3_r2.common.interrupts import STOP_SIGNALS, mark_command_process
 from sb3_r2.common.selection import SEARCH_KINDS
-from sb3_r2.envs.generator import generate
+from sb3_r2.envs.generator import GENERATORS, check_generator, generate_set
 from sb3_r2.envs.instances import (
     MAX_ITEM_SIDE,
     PROBLEMS,
@@ -207,16 +207,33 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         return generate_tsp(args)
     if args.dim is None:
         raise CliError("--dim (2 or 3) is required for bin-packing instances")
-    if args.side > MAX_ITEM_SIDE:
-        raise CliError(f"--side must be at most {MAX_ITEM_SIDE} (the largest item side of an instances file), got {args.side}")
-    if not 1 <= args.n_items <= args.side**args.dim:
-        raise CliError(f"--n-items must be in [1, side**dim = {args.side**args.dim}], got {args.n_items}")
+    cut = args.generator in ("cut", "mixed")
+    side = 10 if args.side is None else args.side  # None: not given, which uniform needs
+    if cut and side > MAX_ITEM_SIDE:
+        raise CliError(f"--side must be at most {MAX_ITEM_SIDE} (the largest item side of an instances file), got {side}")
+    if cut and not 1 <= args.n_items <= side**args.dim:
+        raise CliError(f"--n-items must be in [1, side**dim = {side**args.dim}], got {args.n_items}")
+    if args.generator == "cut" and (args.edge_min is not None or args.edge_max is not None):
+        raise CliError("--edge-min and --edge-max apply to --generator uniform or mixed, not cut (which uses --side)")
+    if not cut and args.side is not None:
+        raise CliError("--side applies to --generator cut or mixed, not uniform (which uses --edge-min and --edge-max)")
+    if not cut or args.generator == "mixed":
+        if args.edge_min is None or args.edge_max is None:
+            raise CliError(f"--generator {args.generator} needs --edge-min and --edge-max (e.g. 2 and 15)")
+        if args.edge_min > args.edge_max:
+            raise CliError(f"--edge-min must be at most --edge-max, got {args.edge_min} > {args.edge_max}")
+        if args.edge_max > MAX_ITEM_SIDE:
+            raise CliError(
+                f"--edge-max must be at most {MAX_ITEM_SIDE} (the largest item side of an instances file), got {args.edge_max}"
+            )
+    header = check_generator(args.generator, args.dim, args.n_items, side, args.edge_min, args.edge_max)
     check_writable(args.out)
     rng = np.random.default_rng(args.seed)
-    items = [generate(args.dim, args.n_items, args.side, rng) for _ in range(args.count)]
-    save_instances(
-        args.out, InstanceSet(args.dim, items, [f"{args.dim}d-{args.n_items}-s{args.seed}-{k}" for k in range(args.count)])
-    )
+    items = generate_set(header, args.dim, args.n_items, args.count, rng)
+    # the ids of cut sets are those written before other families existed
+    tag = "" if args.generator == "cut" else f"{args.generator}-"
+    ids = [f"{args.dim}d-{args.n_items}-{tag}s{args.seed}-{k}" for k in range(args.count)]
+    save_instances(args.out, InstanceSet(args.dim, items, ids, generator=header))
     print(f"wrote {args.count} instances to {args.out}")
     return 0
 
@@ -318,7 +335,16 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--problem", choices=PROBLEMS, default="binpack", help="problem family (default: binpack)")
     g.add_argument("--dim", type=int, choices=(2, 3), default=None, help="bin packing: 2 or 3 (required)")
     g.add_argument("--n-items", type=positive_int, required=True, help="items per instance (tsp: cities)")
-    g.add_argument("--side", type=positive_int, default=10, help="side of the square/cube cut into items (default: 10)")
+    g.add_argument(
+        "--generator",
+        choices=GENERATORS,
+        default="cut",
+        help="bin packing: cut (appendix A: a square/cube cut into items, a perfect packing exists; the default), "
+        "uniform (every edge drawn uniformly in [--edge-min, --edge-max]), mixed (half of each)",
+    )
+    g.add_argument("--side", type=positive_int, default=None, help="side of the square/cube cut into items (default: 10)")
+    g.add_argument("--edge-min", type=positive_int, default=None, help="--generator uniform/mixed: least item edge (>= 1)")
+    g.add_argument("--edge-max", type=positive_int, default=None, help="--generator uniform/mixed: largest item edge")
     g.add_argument("--count", type=positive_int, default=100, help="number of instances (default: 100)")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--out", required=True, help="instances file to write")
