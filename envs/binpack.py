@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sb3_r2.envs.generator import generate
+from sb3_r2.envs.generator import check_generator, draw_instance
 from sb3_r2.envs.geometry import (
     MAX_ITEM_SIDE,
     bin_cost,
@@ -80,6 +80,13 @@ class BinPackEnv(StateChecks, gym.Env):
     :param n_items: items per generated instance (ignored when ``instances`` is given).
     :param side: side of the square/cube that generated instances are cut from (appendix A); ``n_items``
         must be at most ``side**dim``. :meth:`sized_for` picks a large enough side.
+    :param generator: the family of generated instances (:mod:`sb3_r2.envs.generator`): ``"cut"`` (default, appendix
+        A, from ``side``), ``"uniform"`` (every edge uniform in ``[edge_min, edge_max]``, no perfect packing known;
+        ``side`` unused) or ``"mixed"`` (each reset draws one of the two with probability 1/2). Ignored, as
+        ``n_items`` is, when ``instances`` is given.
+    :param edge_min: least item edge of ``"uniform"``/``"mixed"`` (at least 1).
+    :param edge_max: largest item edge of ``"uniform"``/``"mixed"`` (at least ``edge_min``, at most
+        :data:`~sb3_r2.envs.geometry.MAX_ITEM_SIDE`).
     :param instances: cycle through these instead of generating: an :class:`InstanceSet`, a path to an
         instances file, or a list of ``(N_i, dim)`` item arrays. ``reset(options={"instance": k})`` picks
         one; ``reset(options={"items": array})`` plays any item list of at most ``n_items`` items.
@@ -110,6 +117,9 @@ class BinPackEnv(StateChecks, gym.Env):
         max_candidates: int | None = None,
         render_mode: str | None = None,
         illegal_action: str = "raise",
+        generator: str = "cut",
+        edge_min: int | None = None,
+        edge_max: int | None = None,
     ) -> None:
         if not _is_int(dim) or dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim!r}")
@@ -151,11 +161,16 @@ class BinPackEnv(StateChecks, gym.Env):
             raise ValueError(f"n_items must be a positive integer, got {n_items!r}")
         if not _is_int(side) or side < 1:
             raise ValueError(f"side must be a positive integer, got {side!r}")
-        if instances is None and n_items > side**dim:
+        if instances is None and generator != "uniform" and n_items > side**dim:
             raise ValueError(
                 f"n_items must be at most side**dim = {side**dim}: {n_items} items cannot be cut from a side-{side} "
                 f"{'square' if dim == 2 else 'cube'} (BinPackEnv.sized_for picks the side)"
             )
+        if not isinstance(generator, str):
+            raise TypeError(f"generator must be a string, got {generator!r}")
+        # checked with instances too: a bad keyword is a mistake whatever the env plays
+        self._generator = check_generator(generator, dim, int(n_items) if instances is None else 1, side, edge_min, edge_max)
+        self.generator, self.edge_min, self.edge_max = generator, edge_min, edge_max
         self.side = int(side)
         self.n_items = int(n_items)
         if max_candidates is None:
@@ -269,7 +284,7 @@ class BinPackEnv(StateChecks, gym.Env):
         elif "instance" in options:
             raise ValueError("options['instance'] needs an environment built with instances=...")
         else:
-            items = generate(self.dim, self.n_items, self.side, self.np_random)
+            items = draw_instance(self._generator, self.dim, self.n_items, self.np_random)
         inst = self._make_instance(items, instance_id)
         n = len(items)
         self._ended_illegally = False
@@ -463,8 +478,17 @@ class BinPackEnv(StateChecks, gym.Env):
             return render_ansi(pos[placed], size[placed], np.flatnonzero(placed))
         # one canvas for every frame, across episodes too, as video recorders need
         if self._canvas is None:
-            self._canvas = env_canvas(self.dim, self.side, None if self._instances is None else self._instances.items)
+            self._canvas = env_canvas(self.dim, self._ideal_side(), None if self._instances is None else self._instances.items)
         return render_rgb(pos[placed], size[placed], np.flatnonzero(placed), extent=self._canvas)
+
+
+    def _ideal_side(self) -> int:
+        """The largest ideal side of a generated instance: ``side`` for cut ones, the side of the square/cube of
+        ``n_items`` items of edge ``edge_max`` for uniform ones."""
+        side = self.side if self.generator != "uniform" else 1
+        if self.generator != "cut":
+            side = max(side, int(np.ceil((self.n_items * float(self.edge_max) ** self.dim) ** (1.0 / self.dim))))
+        return side
 
 
 class BinPack2DEnv(BinPackEnv):

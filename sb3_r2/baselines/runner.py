@@ -299,8 +299,8 @@ def instances_size(instances: InstanceSet) -> tuple[int, int]:
 
 def model_path(method: str, dim: int, opts: SolveOptions, instances: InstanceSet | None = None) -> str | os.PathLike | None:
     """The model file ``method`` reads: ``opts.model``, or the shipped one nearest to ``instances`` (dimension, then
-    items, then side; :func:`sb3_r2.r2zero.shipped.nearest_model`; without ``instances``: the 10-item one);
-    ``None`` for a method without a model.
+    the family of its ``generator`` header, then items, then side; :func:`sb3_r2.r2zero.shipped.nearest_model`;
+    without ``instances``: the 10-item one); ``None`` for a method without a model.
 
     :raises FileNotFoundError: when no shipped model of the method fits ``dim``.
     """
@@ -312,12 +312,17 @@ def model_path(method: str, dim: int, opts: SolveOptions, instances: InstanceSet
     from sb3_r2.r2zero.shipped import nearest_model
 
     n_items, side = instances_size(instances) if instances is not None and len(instances) else (None, None)
-    return nearest_model(dim, MODEL_METHODS[method].get("kind", "r2"), n_items=n_items, side=side).path
+    family = (instances.generator or {}).get("name") if instances is not None else None
+    if family == "uniform":
+        side = None  # nothing was cut from a square/cube: the side of the total volume tells nothing
+    kind = MODEL_METHODS[method].get("kind", "r2")
+    return nearest_model(dim, kind, n_items=n_items, side=side, generator=family).path
 
 
 def describe_model_choice(path: str | os.PathLike, instances: InstanceSet, *, given: bool = False) -> str:
     """One line on the model chosen for ``instances``: ``"binpack3d_10.zip (3D, 10 items, side 10) for 20-item
-    side-30 3D instances"`` (with ``given``: the path, as ``--model``)."""
+    side-30 3D instances"``, ``"... for 20-item uniform 3D instances (edges 2 to 15)"`` (with ``given``: the path,
+    as ``--model``)."""
     from sb3_r2.r2zero.model_info import describe
     from sb3_r2.r2zero.shipped import model_trained_on
 
@@ -325,6 +330,10 @@ def describe_model_choice(path: str | os.PathLike, instances: InstanceSet, *, gi
     about = f" (trained on {describe(trained_on)})" if trained_on is not None else ""
     n_items, side = instances_size(instances) if len(instances) else ("?", "?")
     name = f"--model {os.fspath(path)}" if given else f"the shipped model {os.path.basename(path)}"
+    family = instances.generator or {}
+    if family.get("name") == "uniform":
+        edges = f"edges {family.get('edge_min', '?')} to {family.get('edge_max', '?')}"
+        return f"{name}{about} for {n_items}-item uniform {instances.dim}D instances ({edges})"
     return f"{name}{about} for {n_items}-item side-{side} {instances.dim}D instances"
 
 

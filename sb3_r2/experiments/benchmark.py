@@ -10,7 +10,8 @@ total volume 27,000; ``--side 10`` gives the runs of earlier versions) and write
   (default 1200), and its record (moves, games, CPU and wall seconds); ``training.md`` tabulates them;
 - ``results.csv``: one row per (dim, items, method, instance) with reward, seconds and flags, for every
   finished cell in ``DIR`` (also those of earlier invocations, so a run done in pieces ends with one table);
-- ``results.md``: mean (± std) reward, optimality % and mean seconds per instance;
+- ``results.md``: mean (± std) reward, mean (± std) volume utilisation (items' volume over the bin's, from the
+  placements), optimality % and mean seconds per instance;
 - ``head_to_head.md``: R2's wins / ties / losses against every other method, instance by instance;
 - ``boxplot_{d}d.png`` (like fig. 5) and ``packings_{d}d.png`` (Lego vs R2, like fig. 4) when matplotlib is
   installed.
@@ -45,7 +46,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from sb3_r2.baselines import METHODS, SolveOptions, score
+from sb3_r2.baselines import METHODS, SolveOptions, score, utilisation
 from sb3_r2.baselines.runner import describe_model_choice, model_path, solve_to_file
 from sb3_r2.common.files import write_json_atomic
 from sb3_r2.envs.generator import generate, generate_set, generator_header
@@ -232,6 +233,7 @@ def collect_rows(out: str) -> list[dict]:
             "method": method,
             "instance": s.id,
             "reward": score(s),
+            "utilisation": utilisation(s),
             "seconds": s.seconds,
             "optimal_proved": bool(s.extra.get("optimal", False)),
         }
@@ -333,10 +335,12 @@ def write_tables(out: str, rows: list[dict]) -> str:
     body = []
     for (dim, n, method), rs in cells.items():
         rew = np.array([r["reward"] for r in rs])
+        used = np.array([r["utilisation"] for r in rs])
         sec = np.array([r["seconds"] for r in rs])
         optimal = f"{100 * np.mean(rew >= 1 - 1e-9):.0f}"
-        body.append([f"{dim}D", n, method, f"{rew.mean():.3f} (± {rew.std():.3f})", optimal, f"{sec.mean():.2f}"])
-    header = ["dim", "items", "method", "mean reward (± std)", "optimal %", "seconds / instance"]
+        mean_used = f"{used.mean():.3f} (± {used.std():.3f})"
+        body.append([f"{dim}D", n, method, f"{rew.mean():.3f} (± {rew.std():.3f})", mean_used, optimal, f"{sec.mean():.2f}"])
+    header = ["dim", "items", "method", "mean reward (± std)", "utilisation (± std)", "optimal %", "seconds / instance"]
     return _write_markdown(os.path.join(out, "results.md"), header, body)
 
 

@@ -27,6 +27,7 @@ from sb3_r2.baselines import (
     MissingDependencyError,
     SolveOptions,
     score,
+    utilisation,
 )
 from sb3_r2.baselines.runner import (
     MODEL_METHODS,
@@ -311,9 +312,11 @@ def _cmd_solve(args: argparse.Namespace) -> int:
             print(f"sb3-r2 solve: interrupted; {line}", file=sys.stderr)
             return 128 + (interrupted[0] if interrupted else signal.SIGINT)
     rewards = np.array([score(s) for s in sols])
+    used = np.array([utilisation(s) for s in sols])  # from the placements: meaningful where C* cannot be reached
     secs = np.array([s.seconds for s in sols])
     print(
         f"{args.method}: mean reward {rewards.mean():.4f} (± {rewards.std():.4f}), "
+        f"utilisation {used.mean():.4f} (± {used.std():.4f}), "
         f"optimal {np.mean(rewards >= 1 - 1e-9):.0%}, {secs.mean():.3f} s per instance"
         f"{f' ({kept} kept from an earlier run)' if kept else ''}; wrote {args.out}"
     )

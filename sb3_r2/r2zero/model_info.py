@@ -4,7 +4,10 @@
 (Laterre et al. 2018, appendix A: items cut from a square/cube of integer ``side``). It is read from the env at
 construction (:func:`trained_on_from_env`); a file saved before it existed gets what its observation space tells
 (:func:`trained_on_from_space`: the dimension from the candidate features ``3 * dim + 4``, the item count from the
-rows of ``item_features``; the side is unknown, ``None``). Nothing here imports torch, so the shipped models'
+rows of ``item_features``; the side is unknown, ``None``). A model trained on instances of another family than the
+paper's cut ones (:mod:`sb3_r2.envs.generator`) also has ``"generator"`` (``"uniform"`` or ``"mixed"``) and its
+``"edge_min"`` and ``"edge_max"``; without ``"generator"`` it was trained on cut instances (:func:`generator_of`), as
+every model saved before the key existed. Nothing here imports torch, so the shipped models'
 catalogue (:mod:`sb3_r2.r2zero.shipped`) reads it from the zip alone.
 """
 
@@ -16,10 +19,26 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["check_trained_on", "describe", "instance_side", "trained_on_from_env", "trained_on_from_space"]
+__all__ = [
+    "check_trained_on",
+    "describe",
+    "generator_of",
+    "instance_side",
+    "trained_on_from_env",
+    "trained_on_from_space",
+]
 
 #: the keys every ``trained_on`` has (``None`` where unknown)
 KEYS = ("problem", "dim", "n_items", "side")
+#: the keys a model trained on another family than cut has too
+GENERATOR_KEYS = ("generator", "edge_min", "edge_max")
+#: the families ``"generator"`` may name
+_FAMILIES = ("cut", "uniform", "mixed")
+
+
+def generator_of(trained_on: dict[str, Any]) -> str:
+    """The family a model was trained on: its ``"generator"``, ``"cut"`` when absent (the paper's instances)."""
+    return trained_on.get("generator") or "cut"
 
 
 def _int_or_none(value: Any) -> int | None:
@@ -89,9 +108,16 @@ def trained_on_from_env(env: Any) -> dict[str, Any]:
         "side": _int_or_none(getattr(base, "side", None)),
     }
     instances = getattr(base, "_instances", None)
+    family = {"name": getattr(base, "generator", "cut"), "edge_min": getattr(base, "edge_min", None)}
+    family["edge_max"] = getattr(base, "edge_max", None)
     if isinstance(base, BinPackEnv) and instances is not None:
         sides = {instance_side(items) for items in instances.items}
         out["side"] = sides.pop() if len(sides) == 1 else None
+        family = instances.generator or {"name": "cut"}
+    if isinstance(base, BinPackEnv) and family.get("name", "cut") != "cut":
+        out.update(generator=family["name"], edge_min=family.get("edge_min"), edge_max=family.get("edge_max"))
+        if family["name"] == "uniform":
+            out["side"] = None  # nothing was cut from a square/cube
     return out
 
 
@@ -102,19 +128,27 @@ def check_trained_on(value: Any, src: str) -> dict[str, Any]:
     """
     if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
         raise ValueError(f"{src}: bad trained_on {str(value)[:80]!r} (a dict is expected)")
-    for k in ("dim", "n_items", "side"):
+    for k in ("dim", "n_items", "side", "edge_min", "edge_max"):
         v = value.get(k)
         if v is not None and (_int_or_none(v) is None or v < 1):
             raise ValueError(f"{src}: bad trained_on[{k!r}] = {v!r} (a positive integer or null is expected)")
     if value.get("problem") is not None and not isinstance(value["problem"], str):
         raise ValueError(f"{src}: bad trained_on['problem'] = {value['problem']!r}")
+    if value.get("generator") is not None and value["generator"] not in _FAMILIES:
+        raise ValueError(f"{src}: bad trained_on['generator'] = {str(value['generator'])[:40]!r}")
     return {**dict.fromkeys(KEYS), **value}
 
 
 def describe(trained_on: dict[str, Any]) -> str:
-    """``"3D, 10 items, side 10"`` (``"side ?"`` where unknown)."""
+    """``"3D, 10 items, side 10"`` (``"side ?"`` where unknown); ``"3D, 20 items, uniform edges 2 to 15"``;
+    ``"3D, 20 items, mixed: side 30 and uniform edges 2 to 15"``."""
 
     def known(v: Any) -> str:
         return "?" if v is None else str(v)
 
-    return f"{known(trained_on.get('dim'))}D, {known(trained_on.get('n_items'))} items, side {known(trained_on.get('side'))}"
+    about = f"{known(trained_on.get('dim'))}D, {known(trained_on.get('n_items'))} items"
+    side, family = f"side {known(trained_on.get('side'))}", generator_of(trained_on)
+    edges = f"edges {known(trained_on.get('edge_min'))} to {known(trained_on.get('edge_max'))}"
+    if family == "cut":
+        return f"{about}, {side}"
+    return f"{about}, uniform {edges}" if family == "uniform" else f"{about}, mixed: {side} and uniform {edges}"

@@ -5,8 +5,8 @@ baseline) is a candidate, so a new model file (``binpack3d_20_s30.zip``) is a dr
 read from the zip's JSON ``data`` alone (no torch, nothing unpickled): its ``trained_on`` (:mod:`model_info`), else
 its entry in ``sb3_r2/models/index.json`` (the models shipped before the metadata existed: side 10, 10 items; the
 index spares rewriting their binaries, so their SHA-256, which resumable runs record, stays), else what its
-observation space tells (side unknown). :func:`nearest_model` picks by dimension (it must match), then item count,
-then side.
+observation space tells (side unknown). :func:`nearest_model` picks by dimension (it must match), then the instance
+family (:mod:`sb3_r2.envs.generator`: a model of the same family first), then item count, then side.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_r2.common.serialization import FORMAT_KEY, read_model_zip
-from sb3_r2.r2zero.model_info import check_trained_on, describe, trained_on_from_space
+from sb3_r2.r2zero.model_info import check_trained_on, describe, generator_of, trained_on_from_space
 
 __all__ = ["MODEL_KINDS", "ShippedModel", "model_trained_on", "models_folder", "nearest_model", "shipped_models"]
 
@@ -126,12 +126,15 @@ def nearest_model(
     n_items: int | None = None,
     side: int | None = None,
     folder: str | Path | None = None,
+    generator: str | None = None,
 ) -> ShippedModel:
     """The shipped model of ``kind`` nearest to ``dim``-D instances of ``n_items`` items cut from side ``side``.
 
-    The dimension must match; then the least ``|items - n_items|`` wins (a tie: the larger model), then the least
-    ``|side - side|`` (a model whose side is unknown comes after those whose side is known), then the file name.
-    ``n_items=None`` means :data:`DEFAULT_N_ITEMS`; ``side=None`` does not compare sides.
+    The dimension must match; then a model trained on the instances' family ``generator`` comes first (then one
+    trained on ``mixed``, which holds both families, then the others); then the least ``|items - n_items|`` wins (a
+    tie: the larger model), then the least ``|side - side|`` (a model whose side is unknown comes after those whose
+    side is known), then the file name. ``n_items=None`` means :data:`DEFAULT_N_ITEMS`; ``side=None`` does not
+    compare sides; ``generator=None`` does not compare families (a model without one was trained on ``cut``).
 
     :raises FileNotFoundError: no shipped model of ``kind`` for ``dim``-D instances (the line lists those shipped).
     """
@@ -151,6 +154,8 @@ def nearest_model(
         mn, ms = m.trained_on.get("n_items"), m.trained_on.get("side")
         items_gap = abs(mn - n) if mn is not None else float("inf")
         side_gap = 0 if side is None else (abs(ms - side) if ms is not None else float("inf"))
-        return (items_gap, -(mn or 0), side_gap, m.path.name)
+        family = generator_of(m.trained_on)
+        family_gap = 0 if generator is None or family == generator else (1 if family == "mixed" else 2)
+        return (family_gap, items_gap, -(mn or 0), side_gap, m.path.name)
 
     return min(fits, key=key)
