@@ -481,7 +481,6 @@ class BinPackEnv(StateChecks, gym.Env):
             self._canvas = env_canvas(self.dim, self._ideal_side(), None if self._instances is None else self._instances.items)
         return render_rgb(pos[placed], size[placed], np.flatnonzero(placed), extent=self._canvas)
 
-
     def _ideal_side(self) -> int:
         """The largest ideal side of a generated instance: ``side`` for cut ones, the side of the square/cube of
         ``n_items`` items of edge ``edge_max`` for uniform ones."""

@@ -30,8 +30,6 @@ __all__ = [
 
 #: the keys every ``trained_on`` has (``None`` where unknown)
 KEYS = ("problem", "dim", "n_items", "side")
-#: the keys a model trained on another family than cut has too
-GENERATOR_KEYS = ("generator", "edge_min", "edge_max")
 #: the families ``"generator"`` may name
 _FAMILIES = ("cut", "uniform", "mixed")
 
