@@ -55,7 +55,8 @@ from sb3_r2.experiments.benchmark import test_set
 from sb3_r2.experiments.figures import box_plot, packing_pictures
 
 SIDE = 30
-#: edges of ``--generator uniform`` by default: a side-30 scale (20 items of mean edge 8.5 in 3D: total volume about 12,000)
+#: edges of ``--generator uniform`` by default (issue #30's side-30 scale): an item's expected volume is 1028.5 in 3D
+#: (the mean of k**3 over 2..15), so 30 items fill about a 31-cube; its expected area is 88.5 in 2D
 EDGES = (2, 15)
 CELLS = ["3d-10", "3d-20", "3d-30", "3d-50", "2d-10", "2d-20", "2d-30", "2d-50"]
 #: label -> (method, options over SolveOptions(), whether it gets R2's time)
