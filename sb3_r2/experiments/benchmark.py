@@ -10,7 +10,8 @@ total volume 27,000; ``--side 10`` gives the runs of earlier versions) and write
   (default 1200), and its record (moves, games, CPU and wall seconds); ``training.md`` tabulates them;
 - ``results.csv``: one row per (dim, items, method, instance) with reward, seconds and flags, for every
   finished cell in ``DIR`` (also those of earlier invocations, so a run done in pieces ends with one table);
-- ``results.md``: mean (± std) reward, optimality % and mean seconds per instance;
+- ``results.md``: mean (± std) reward, mean (± std) volume utilisation (items' volume over the bin's, from the
+  placements), optimality % and mean seconds per instance;
 - ``head_to_head.md``: R2's wins / ties / losses against every other method, instance by instance;
 - ``boxplot_{d}d.png`` (like fig. 5) and ``packings_{d}d.png`` (Lego vs R2, like fig. 4) when matplotlib is
   installed.
@@ -45,10 +46,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from sb3_r2.baselines import METHODS, SolveOptions, score
+from sb3_r2.baselines import METHODS, SolveOptions, score, utilisation
 from sb3_r2.baselines.runner import describe_model_choice, model_path, solve_to_file
 from sb3_r2.common.files import write_json_atomic
-from sb3_r2.envs.generator import generate
+from sb3_r2.envs.generator import generate, generate_set, generator_header
 from sb3_r2.envs.instances import (
     InstanceSet,
     load_instances,
@@ -104,9 +105,16 @@ def check_settings(out: str, settings: dict) -> None:
     write_json_atomic(path, settings)
 
 
-def test_set(out: str, dim: int, n: int, count: int, seed: int, side: int = DEFAULT_SIDE) -> InstanceSet:
-    """The cell's instances, generated once and then read back (so reruns use the same set)."""
+def test_set(
+    out: str, dim: int, n: int, count: int, seed: int, side: int = DEFAULT_SIDE, generator: dict | None = None
+) -> InstanceSet:
+    """The cell's instances, generated once and then read back (so reruns use the same set).
+
+    :param generator: the family (:func:`sb3_r2.envs.generator.generator_header`); ``None``: cut from side ``side``,
+        the sets of earlier versions. A file of another family is refused.
+    """
     path = os.path.join(out, "instances", f"{dim}d_{n}.json")
+    want = generator if generator is not None else generator_header("cut", side)
     if os.path.exists(path):
         inst = load_instances(path)
         if len(inst) != count:
@@ -114,9 +122,17 @@ def test_set(out: str, dim: int, n: int, count: int, seed: int, side: int = DEFA
                 f"{path} holds {len(inst)} instances, not --count {count}: its finished cells would be mixed with "
                 f"new ones; use --count {len(inst)} or another --out"
             )
+        got = inst.generator or {"name": "cut"}
+        # a file written before the header existed says only "cut": it is the cut set of its settings
+        if any(got.get(k, v) != v for k, v in want.items()):
+            raise ValueError(f"{path} holds instances of generator {got}, not {want}: use another --out")
         return inst
     rng = np.random.default_rng(_cell_seed(seed, dim, n))
-    inst = InstanceSet(dim, [generate(dim, n, side, rng) for _ in range(count)], [f"{dim}d-{n}-{k}" for k in range(count)])
+    if want["name"] == "cut":
+        items = [generate(dim, n, side, rng) for _ in range(count)]
+    else:
+        items = generate_set(want, dim, n, count, rng)
+    inst = InstanceSet(dim, items, [f"{dim}d-{n}-{k}" for k in range(count)], generator=want)
     save_instances(path, inst)
     return inst
 
@@ -217,6 +233,7 @@ def collect_rows(out: str) -> list[dict]:
             "method": method,
             "instance": s.id,
             "reward": score(s),
+            "utilisation": utilisation(s),
             "seconds": s.seconds,
             "optimal_proved": bool(s.extra.get("optimal", False)),
         }
@@ -318,10 +335,12 @@ def write_tables(out: str, rows: list[dict]) -> str:
     body = []
     for (dim, n, method), rs in cells.items():
         rew = np.array([r["reward"] for r in rs])
+        used = np.array([r["utilisation"] for r in rs])
         sec = np.array([r["seconds"] for r in rs])
         optimal = f"{100 * np.mean(rew >= 1 - 1e-9):.0f}"
-        body.append([f"{dim}D", n, method, f"{rew.mean():.3f} (± {rew.std():.3f})", optimal, f"{sec.mean():.2f}"])
-    header = ["dim", "items", "method", "mean reward (± std)", "optimal %", "seconds / instance"]
+        mean_used = f"{used.mean():.3f} (± {used.std():.3f})"
+        body.append([f"{dim}D", n, method, f"{rew.mean():.3f} (± {rew.std():.3f})", mean_used, optimal, f"{sec.mean():.2f}"])
+    header = ["dim", "items", "method", "mean reward (± std)", "utilisation (± std)", "optimal %", "seconds / instance"]
     return _write_markdown(os.path.join(out, "results.md"), header, body)
 
 
