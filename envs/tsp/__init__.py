@@ -16,11 +16,22 @@ from sb3_r2.envs.tsp.instances import (
     save_tsp_solutions,
 )
 from sb3_r2.envs.tsp.state import TSPInstance, TSPState
-from sb3_r2.envs.tsp.tours import MIN_CITIES, check_coords, check_tour, distance_matrix, generate_coords, tour_length
+from sb3_r2.envs.tsp.tours import (
+    MAX_CITIES,
+    MAX_COORDINATE,
+    MIN_CITIES,
+    check_coords,
+    check_tour,
+    distance_matrix,
+    generate_coords,
+    tour_length,
+)
 
 __all__ = [
     "ACTION_FEATURES",
     "CITY_FEATURES",
+    "MAX_CITIES",
+    "MAX_COORDINATE",
     "MIN_CITIES",
     "REWARDS",
     "TSPEnv",

@@ -23,7 +23,7 @@ from sb3_r2.envs.state import action_index, instance_index
 from sb3_r2.envs.tsp.features import ACTION_FEATURES, CITY_FEATURES, FEATURE_BOUND, city_features
 from sb3_r2.envs.tsp.instances import TSPInstanceSet, load_tsp_instances
 from sb3_r2.envs.tsp.state import TSPInstance, TSPState, _is_int, check_state
-from sb3_r2.envs.tsp.tours import MIN_CITIES, check_coords, distance_matrix, generate_coords
+from sb3_r2.envs.tsp.tours import MAX_CITIES, MIN_CITIES, check_coords, distance_matrix, generate_coords
 
 __all__ = ["REWARDS", "TSPEnv", "make_instance", "nearest_neighbour_tour"]
 
@@ -31,8 +31,12 @@ __all__ = ["REWARDS", "TSPEnv", "make_instance", "nearest_neighbour_tour"]
 REWARDS = ("length", "nn_ratio")
 
 
-def nearest_neighbour_tour(dist: np.ndarray) -> np.ndarray:
-    """The nearest-neighbour tour from city 0 (ties: the lowest index), ``(n,)`` int64."""
+def nearest_neighbour_tour(dist: Any) -> np.ndarray:
+    """The nearest-neighbour tour from city 0 (ties: the lowest index), ``(n,)`` int64.
+
+    :param dist: an ``(n, n)`` distance matrix, or anything whose ``dist[i]`` is row ``i`` and ``len`` is ``n``
+        (:class:`~sb3_r2.envs.tsp.tours.CoordinateDistances`).
+    """
     n = len(dist)
     tour = np.zeros(n, np.int64)
     free = np.ones(n, bool)
@@ -63,8 +67,8 @@ def make_instance(coords: np.ndarray, instance_id: str | None = None) -> TSPInst
 class TSPEnv(gym.Env):
     """Build a shortest closed tour through all cities, one city per move, from city 0.
 
-    :param n_cities: cities per generated instance, at least 3 (the action space's size ``K``; with
-        ``instances`` the largest instance's count).
+    :param n_cities: cities per generated instance, 3 to :data:`~sb3_r2.envs.tsp.tours.MAX_CITIES` (the action
+        space's size ``K``; with ``instances`` the largest instance's count).
     :param instances: cycle through these instead of generating: a
         :class:`~sb3_r2.envs.tsp.instances.TSPInstanceSet`, a path to a TSP instances file, or a list of
         ``(n_i, 2)`` coordinate arrays. ``reset(options={"instance": k})`` picks one;
@@ -109,6 +113,9 @@ class TSPEnv(gym.Env):
             self._instances = instances
         elif not _is_int(n_cities) or n_cities < MIN_CITIES:
             raise ValueError(f"n_cities must be an integer >= {MIN_CITIES}, got {n_cities!r}")
+        if n_cities > MAX_CITIES:  # before any table is built; a TSPInstanceSet built in code is not checked as a file is
+            what = "instances hold" if instances is not None else "n_cities is"
+            raise ValueError(f"{what} {n_cities} cities, above the largest supported count, {MAX_CITIES}")
         self.n_cities = int(n_cities)
         k = self.n_cities
         b = FEATURE_BOUND

@@ -4,7 +4,9 @@
     {"format": "sb3-r2/solutions@1", "problem": "tsp", "solver": "2opt",
      "solutions": [{"id": "t0", "tour": [0, ...], "length": 3.83, "seconds": 0.1}]}
 
-Reading refuses, in one line naming the file and the instance: fewer than 3 cities, non-finite coordinates,
+Reading refuses, in one line naming the file and the instance: fewer than 3 or more than
+:data:`~sb3_r2.envs.tsp.tours.MAX_CITIES` cities, non-finite coordinates or ones beyond
+:data:`~sb3_r2.envs.tsp.tours.MAX_COORDINATE`,
 duplicate ids, tours that are not a permutation of the cities from city 0, and lengths that are not the tour's.
 """
 

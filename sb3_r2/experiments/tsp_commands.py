@@ -9,7 +9,7 @@ import numpy as np
 from sb3_r2.baselines import SolveOptions
 from sb3_r2.baselines.tsp.runner import solve_tsp_to_file
 from sb3_r2.common.files import check_writable
-from sb3_r2.envs.tsp import MIN_CITIES, TSPInstanceSet, generate_coords, load_tsp_instances, save_tsp_instances
+from sb3_r2.envs.tsp import MAX_CITIES, MIN_CITIES, TSPInstanceSet, generate_coords, load_tsp_instances, save_tsp_instances
 
 __all__ = ["generate_tsp", "solve_tsp"]
 
@@ -18,6 +18,8 @@ def generate_tsp(args: argparse.Namespace) -> int:
     """``sb3-r2 generate --problem tsp``: ``--count`` instances of ``--n-items`` cities uniform in the unit square."""
     if args.n_items < MIN_CITIES:
         raise ValueError(f"--n-items must be at least {MIN_CITIES} cities for a TSP instance, got {args.n_items}")
+    if args.n_items > MAX_CITIES:
+        raise ValueError(f"--n-items must be at most {MAX_CITIES} cities (the largest TSP instance), got {args.n_items}")
     check_writable(args.out)
     rng = np.random.default_rng(args.seed)
     coords = [generate_coords(args.n_items, rng) for _ in range(args.count)]

@@ -5,6 +5,9 @@
   insertion heuristic): the city farthest from the tour is inserted where it lengthens the tour least.
 * ``2opt``: 2-opt local search (Croes 1958) from the nearest-neighbour tour, best improvement per city until no
   move shortens the tour.
+
+Each reads distances from the coordinates as it needs them (:class:`~sb3_r2.envs.tsp.tours.CoordinateDistances`,
+O(n) memory), and takes a distance matrix alike.
 """
 
 from __future__ import annotations
@@ -14,12 +17,12 @@ import numpy as np
 from sb3_r2.baselines import SolveOptions
 from sb3_r2.baselines.tsp import TSPResult, rotate_to_start
 from sb3_r2.envs.tsp.env import nearest_neighbour_tour
-from sb3_r2.envs.tsp.tours import distance_matrix
+from sb3_r2.envs.tsp.tours import CoordinateDistances
 
 __all__ = ["farthest_insertion", "solve_insertion", "solve_nearest", "solve_two_opt", "two_opt"]
 
 
-def farthest_insertion(dist: np.ndarray) -> np.ndarray:
+def farthest_insertion(dist: np.ndarray | CoordinateDistances) -> np.ndarray:
     """The farthest-insertion tour (ties: the lowest index), rotated to start at city 0, ``(n,)`` int64."""
     n = len(dist)
     tour = [0, int(np.argmax(dist[0]))]
@@ -38,7 +41,7 @@ def farthest_insertion(dist: np.ndarray) -> np.ndarray:
     return rotate_to_start(tour)
 
 
-def two_opt(tour: np.ndarray, dist: np.ndarray, *, max_rounds: int = 1000) -> np.ndarray:
+def two_opt(tour: np.ndarray, dist: np.ndarray | CoordinateDistances, *, max_rounds: int = 1000) -> np.ndarray:
     """2-opt local search: for each edge ``(t[i], t[i+1])``, the reversal of ``t[i+1 .. j]`` that shortens the tour
     most is applied, until a round over all ``i`` finds none (or ``max_rounds``).
 
@@ -67,15 +70,15 @@ def two_opt(tour: np.ndarray, dist: np.ndarray, *, max_rounds: int = 1000) -> np
 
 def solve_nearest(coords: np.ndarray, opts: SolveOptions) -> TSPResult:
     """Nearest neighbour from city 0."""
-    return TSPResult(nearest_neighbour_tour(distance_matrix(coords)))
+    return TSPResult(nearest_neighbour_tour(CoordinateDistances(coords)))
 
 
 def solve_insertion(coords: np.ndarray, opts: SolveOptions) -> TSPResult:
     """Farthest insertion."""
-    return TSPResult(farthest_insertion(distance_matrix(coords)))
+    return TSPResult(farthest_insertion(CoordinateDistances(coords)))
 
 
 def solve_two_opt(coords: np.ndarray, opts: SolveOptions) -> TSPResult:
     """2-opt from the nearest-neighbour tour."""
-    dist = distance_matrix(coords)
+    dist = CoordinateDistances(coords)
     return TSPResult(two_opt(nearest_neighbour_tour(dist), dist))
