@@ -32,6 +32,7 @@ from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
 from sb3_r2.common.files import atomic_path, check_writable, check_writable_folder
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
 from sb3_r2.experiments.argtypes import ARG_TYPES, non_negative_float, non_negative_int, positive_int
+from sb3_r2.experiments.train_env import DEFAULT_ENV, make_train_env, settings_from_record, spent_from_record
 from sb3_r2.r2zero.config import config_fields
 
 __all__ = ["add_arguments", "run"]
@@ -40,7 +41,8 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``sb3-r2 train``: the env, every :class:`~sb3_r2.r2zero.R2Zero` parameter, and I/O."""
     e = p.add_argument_group("environment")
-    e.add_argument("--env", default="BinPack2D-v0", help="environment id (default: BinPack2D-v0)")
+    # None: not given (a checkpoint's env is then taken only if registered, sb3_r2.experiments.train_env)
+    e.add_argument("--env", default=None, help=f"environment id (default: {DEFAULT_ENV})")
     e.add_argument("--n-items", type=positive_int, default=10, help="items per instance (default: 10)")
     e.add_argument("--side", type=positive_int, default=10, help="side of the square/cube cut into items (default: 10)")
     e.add_argument(
@@ -353,23 +355,21 @@ def run(args: argparse.Namespace) -> int:
         except ImportError as e:  # one line (exit 2), not a traceback from inside learn()
             raise ValueError(str(e)) from None
 
-    import gymnasium as gym
-
     import sb3_r2  # noqa: F401
     from sb3_r2.common.callbacks import CLOCKS
     from sb3_r2.r2zero import R2Zero
 
     record: dict[str, Any] = {}
+    record_path = None
     resume_ckpt = args.resume is not None and os.path.isdir(args.resume)
     if resume_ckpt:
+        record_path = TrainingCheckpoint(args.resume).progress_path
         record = TrainingCheckpoint(args.resume).read()
         # the checkpoint's env wins, as its model's settings do
-        args.env, args.n_items, args.side = (record.get(k, getattr(args, k)) for k in ("env", "n_items", "side"))
-    env_id = args.env if ":" in args.env else f"sb3_r2:{args.env}"
-    if gym.registry.get(env_id.split(":")[-1]) is gym.registry.get("TSP-v0"):  # --n-items counts cities; no --side
-        env = gym.make(env_id, n_cities=args.n_items, reward=args.tsp_reward)
-    else:
-        env = gym.make(env_id, n_items=args.n_items, side=args.side)
+        env_, n_items, side = settings_from_record(record, args.env, record_path)
+        args.env, args.n_items, args.side = env_, n_items or args.n_items, side or args.side
+    args.env = args.env or DEFAULT_ENV
+    env = make_train_env(args.env, args.n_items, args.side, args.tsp_reward)
     tb = args.tensorboard_log
     callbacks: list[Any] = []
     run_ = None
@@ -392,7 +392,7 @@ def run(args: argparse.Namespace) -> int:
     every = args.eval_every if args.eval_every is not None else int(args.wandb)
     if every:
         callbacks.append(_eval_callback(args, env, every, wandb_run=run_))
-    spent = {clock: float(record.get(f"{clock}_s", 0.0)) for clock in CLOCKS}
+    spent = spent_from_record(record, CLOCKS, record_path)
     budget = None
     if args.time_budget:
         from sb3_r2.common.callbacks import StopTrainingOnTimeBudget
