@@ -24,6 +24,7 @@ import numpy as np
 from sb3_r2.baselines import METHODS, SolveOptions, get_method, method_defaults
 from sb3_r2.common.files import check_input_file, check_writable
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
+from sb3_r2.common.workers import cpu_count, exit_with_parent
 from sb3_r2.envs.geometry import check_packing, packing_reward
 from sb3_r2.envs.instances import (
     InstanceFileError,
@@ -173,7 +174,8 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, before)
 
 
-def _init_worker(method: str, dim: int, opts: SolveOptions) -> None:
+def _init_worker(method: str, dim: int, opts: SolveOptions, parent_pid: int) -> None:
+    exit_with_parent(parent_pid)  # a parent killed by kill -9 takes its workers with it
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # as it was inherited (_sigint_ignored), whoever started the pool
     _warm_up(method, dim, opts)
 
@@ -206,7 +208,8 @@ def solve_instances(
     ``opts.trees = N`` (``r2``) solves N instances at a time in one lockstep search (each of a batch gets the batch's
     time divided by N as its ``seconds``); the packings are the same as one at a time.
 
-    :param jobs: worker processes solving instances side by side (1: in this process). Each instance is
+    :param jobs: worker processes solving instances side by side (1: in this process; at most the CPU count,
+        :func:`~sb3_r2.common.workers.cpu_count`, are started: more would only share the cores). Each instance is
         still solved, and timed, on its own, and every method is deterministic per instance, so the
         packings do not depend on ``jobs``; the times do when ``jobs`` (times CP-SAT's ``workers``)
         exceeds the free cores.
@@ -226,6 +229,7 @@ def solve_instances(
     if on_start is not None:
         on_start(opts)
     n = len(instances)
+    jobs = min(jobs, cpu_count())
     bar = None
     if progress:
         from tqdm import tqdm
@@ -259,7 +263,7 @@ def solve_instances(
                 max_workers=min(jobs, n),
                 mp_context=mp.get_context("spawn"),
                 initializer=_init_worker,
-                initargs=(method, instances.dim, opts),
+                initargs=(method, instances.dim, opts, os.getpid()),
             ) as pool:
                 # batches of `size` instances (one each without lockstep): a worker solves a batch in one search
                 ids_of, items_of = instances.ids, instances.items

@@ -48,6 +48,7 @@ import numpy as np
 from sb3_r2.baselines import METHODS, SolveOptions, score
 from sb3_r2.baselines.runner import describe_model_choice, model_path, solve_to_file
 from sb3_r2.common.files import write_json_atomic
+from sb3_r2.common.workers import check_jobs
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.instances import (
     InstanceSet,
@@ -416,6 +417,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_jobs(args.jobs)
     if args.quick:
         # --quick shrinks only what the user left at its default
         for k, v in QUICK.items():

@@ -39,6 +39,7 @@ from sb3_r2.baselines.runner import (
 from sb3_r2.common.files import check_writable
 from sb3_r2.common.interrupts import STOP_SIGNALS, mark_command_process
 from sb3_r2.common.selection import SEARCH_KINDS
+from sb3_r2.common.workers import check_jobs, cpu_count
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.instances import (
     MAX_ITEM_SIDE,
@@ -150,8 +151,8 @@ def add_solve_options(
         "--jobs",
         type=positive_int,
         default=1,
-        help="processes solving instances side by side (default: 1; keep it times --workers within the cores, "
-        "as benchmark does for CP-SAT)",
+        help=f"processes solving instances side by side (default: 1; at most the CPU count, {cpu_count()} here; keep it "
+        "times --workers within the cores, as benchmark does for CP-SAT)",
     )
 
 
@@ -260,6 +261,7 @@ def _model_line(args: argparse.Namespace, instances: InstanceSet) -> Callable[[S
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
+    check_jobs(args.jobs)
     _check_search_flags(args)
     part = partial_path(args.out)
     # any --model, even one the method does not read: a path given as a model is not a solutions file
