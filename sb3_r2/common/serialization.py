@@ -31,6 +31,7 @@ __all__ = [
     "FORMAT_VERSION",
     "UnsafeFileError",
     "decode_kwargs",
+    "check_member_sizes",
     "encode_kwargs",
     "read_model_zip",
     "safe_custom_objects",
@@ -45,6 +46,13 @@ FORMAT_KEY = "_sb3_r2"
 FORMAT_VERSION = 1
 #: A ``data`` entry larger than this is refused before it is decompressed.
 MAX_DATA_BYTES = 64 * 2**20
+#: A ``.pth`` member may decompress to at most this many times the bytes of the network the settings describe
+#: (the optimizer's holds two moments per weight), plus :data:`MEMBER_SLACK_BYTES`.
+TENSOR_ROOM = 3
+#: Room for the pickled structure and records of a member beyond its tensors, and the size of any other member.
+MEMBER_SLACK_BYTES = 2**20
+#: The bound of a ``.pth`` member when the network's size is unknown (a trusted file whose policy is pickled).
+MAX_MEMBER_BYTES = 2**30
 #: Most elements of a described ``Box`` (its bounds are built as arrays: a crafted shape must not exhaust memory;
 #: a 3D env with 1,000 items has about 3.1e5).
 MAX_BOX_SIZE = 2**22
@@ -263,6 +271,35 @@ def read_model_zip(path: str | os.PathLike | IO[bytes]) -> tuple[bytes, dict[str
     if not isinstance(raw, dict):
         raise ValueError(f"{src}: its 'data' entry is not a JSON object")
     return blob, raw
+
+
+def check_member_sizes(blob: bytes, src: str, network_bytes: int | None) -> None:
+    """Refuse a model zip whose members would decompress to more than its own settings need, before any is read.
+
+    A ``.pth`` member (the network, the optimizer) may hold :data:`TENSOR_ROOM` times ``network_bytes`` plus
+    :data:`MEMBER_SLACK_BYTES`, any other member (``data`` aside, bounded by :data:`MAX_DATA_BYTES`) the slack.
+    Sizes are those the zip's directory declares: reading a member stops there (and its checksum then fails), so
+    they bound what loading allocates.
+
+    :param network_bytes: bytes of the network the file's settings describe (``None``: unknown, then
+        :data:`MAX_MEMBER_BYTES` per ``.pth``).
+    :raises ValueError: one line naming the file, the member and both sizes.
+    """
+    pth = MAX_MEMBER_BYTES if network_bytes is None else TENSOR_ROOM * network_bytes + MEMBER_SLACK_BYTES
+    try:
+        with zipfile.ZipFile(io.BytesIO(blob)) as archive:
+            infos = archive.infolist()
+    except (zipfile.BadZipFile, OSError) as e:
+        raise ValueError(f"{src} is not a readable model zip ({type(e).__name__}: {e})") from None
+    for info in infos:
+        if info.filename == "data":
+            continue
+        limit = pth if info.filename.endswith(".pth") else MEMBER_SLACK_BYTES
+        if info.file_size > limit:
+            raise ValueError(
+                f"{src}: its member {info.filename[:80]!r} would decompress to {info.file_size} bytes, more than its "
+                f"settings' network can need ({limit} bytes): refusing to read it"
+            )
 
 
 def serialized_keys(raw: Mapping[str, Any]) -> list[str]:

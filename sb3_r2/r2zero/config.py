@@ -19,12 +19,36 @@ from typing import Any
 from sb3_r2.common.mcts import SEARCH_KINDS  # the tree searches of make_search
 from sb3_r2.common.validation import int_at_least, percentile_or_none, positive_number
 
-__all__ = ["DEFAULTS", "SEARCH_KINDS", "R2ZeroConfig", "check_setting", "config_fields"]
+__all__ = ["DEFAULTS", "SEARCH_KINDS", "UPPER_BOUNDS", "R2ZeroConfig", "check_setting", "config_fields"]
 
+
+
+#: Largest value of each integer setting: far beyond any run (the paper's are 300 simulations, 50 games, 500 games
+#: in D), these keep a crafted or mistyped value from making a run allocate without bound or never finish a move.
+UPPER_BOUNDS = {
+    "n_simulations": 100_000,
+    "episodes_per_iteration": 100_000,
+    "reward_buffer_size": 10_000_000,
+    "replay_games": 1_000_000,
+    "batch_size": 1_000_000,
+    "gradient_steps": 10_000_000,
+    "n_parallel_games": 10_000,
+    "max_considered_actions": 1_000_000,
+    "n_threads": 1024,
+    "n_workers": 4096,
+    "max_policy_lag": 1_000_000,
+}
+
+
+def _at_most(value: int, name: str) -> int:
+    high = UPPER_BOUNDS.get(name)
+    if high is not None and value > high:
+        raise ValueError(f"{name} must be at most {high}, got {value!r}")
+    return value
 
 
 def _at_least(low: int) -> Callable[[Any, str], int]:
-    return lambda value, name: int_at_least(value, low, name)
+    return lambda value, name: _at_most(int_at_least(value, low, name), name)
 
 
 def _optional_float(value: Any, name: str) -> float | None:
@@ -64,7 +88,7 @@ def _learning_rate(value: Any, name: str) -> Any:
 
 
 def _optional_threads(value: Any, name: str) -> int | None:
-    return None if value is None else int_at_least(value, 1, name)
+    return None if value is None else _at_most(int_at_least(value, 1, name), name)
 
 
 def _search(value: Any, name: str) -> str:

@@ -1,11 +1,13 @@
 """The replay ``D`` of Algorithm 1 (the R2 paper, Laterre et al. 2018), and its pickle-free file format.
 
 :meth:`GameReplay.save` writes an ``.npz`` of plain arrays; :meth:`GameReplay.load` reads it with
-``allow_pickle=False`` and checks every array, so a replay file handed to us never runs code.
+``allow_pickle=False`` and checks every array, so a replay file handed to us never runs code; the arrays' headers
+are checked first (:func:`check_npz_headers`), so a crafted one cannot make it allocate more than the file holds.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import zipfile
 import zlib
@@ -18,10 +20,13 @@ import numpy as np
 from sb3_r2.common.files import atomic_write
 from sb3_r2.common.serialization import UnsafeFileError
 
-__all__ = ["REPLAY_FORMAT", "GameReplay", "is_pickle"]
+__all__ = ["MAX_REPLAY_BYTES", "REPLAY_FORMAT", "GameReplay", "check_npz_headers", "is_pickle"]
 
 #: Version of the replay file written by :meth:`GameReplay.save`.
 REPLAY_FORMAT = 1
+#: Most bytes the arrays of a replay file may hold when the caller gives no bound of its own (a model gives the one
+#: of its settings, :func:`~sb3_r2.r2zero.file_bounds.replay_bytes_bound`).
+MAX_REPLAY_BYTES = 4 * 2**30
 #: Arrays of a replay file and their dtype kinds.
 _REPLAY_DTYPES = {
     "format": "i",
@@ -126,9 +131,11 @@ class GameReplay:
             np.savez(file, **arrays)
 
     @classmethod
-    def load(cls, file: str | os.PathLike | IO[bytes]) -> GameReplay:
+    def load(cls, file: str | os.PathLike | IO[bytes], *, max_bytes: int | None = None) -> GameReplay:
         """Read a file written by :meth:`save` with ``allow_pickle=False``, checking every array.
 
+        :param max_bytes: most bytes its arrays may hold in all (default :data:`MAX_REPLAY_BYTES`); checked, with
+            each array's shape against the bytes it really holds, before any array is read.
         :raises FileNotFoundError: no such file.
         :raises UnsafeFileError: a pickle (e.g. a replay written by an older version), which this never unpickles.
         :raises ValueError: not such a file, or inconsistent arrays.
@@ -149,6 +156,7 @@ class GameReplay:
                 "only if you trust this file"
             )
         try:
+            check_npz_headers(file, MAX_REPLAY_BYTES if max_bytes is None else max_bytes)
             npz = np.load(file, allow_pickle=False)
             if not isinstance(npz, np.lib.npyio.NpzFile):
                 raise ValueError("an .npy array, not an .npz archive")
@@ -249,6 +257,39 @@ class GameReplay:
         for i, s in enumerate(samples):
             items[i, : len(s[4])] = s[4]
         return actions, mask, pi, z, items
+
+
+def check_npz_headers(file: str | os.PathLike | IO[bytes], max_bytes: int) -> None:
+    """Read only the header of every ``.npy`` member of an ``.npz``: each array must fit in the bytes its member
+    holds, and all of them in ``max_bytes``. A file that is not a zip is left to ``np.load`` (it says what it is).
+
+    :raises ValueError: the first member whose header claims more (its name and shape).
+    """
+    pos = None if isinstance(file, (str, os.PathLike)) else file.tell()
+    try:
+        if not zipfile.is_zipfile(file):
+            return
+        if pos is not None:
+            file.seek(pos)
+        total = 0
+        with zipfile.ZipFile(file) as archive:
+            for info in archive.infolist():
+                with archive.open(info) as member:
+                    fmt = np.lib.format
+                    version = fmt.read_magic(member)
+                    # versions 2 and 3 share the header layout (3 only allows utf-8 in field names)
+                    read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+                    shape, _, dtype = read(member)
+                need = math.prod(int(d) for d in shape) * dtype.itemsize
+                name = info.filename.removesuffix(".npy")[:60]
+                if need > info.file_size:
+                    raise ValueError(f"array {name!r} claims shape {shape} ({need} bytes) but holds {info.file_size} bytes")
+                total += need
+                if total > max_bytes:
+                    raise ValueError(f"its arrays would take more than the {max_bytes} bytes a replay of its settings holds")
+    finally:
+        if pos is not None:
+            file.seek(pos)
 
 
 def is_pickle(path: Any) -> bool:

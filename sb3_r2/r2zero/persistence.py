@@ -38,6 +38,7 @@ from sb3_r2.common.random_state import generator_from_state
 from sb3_r2.common.serialization import (
     FORMAT_KEY,
     FORMAT_VERSION,
+    check_member_sizes,
     encode_kwargs,
     read_model_zip,
     safe_custom_objects,
@@ -45,6 +46,7 @@ from sb3_r2.common.serialization import (
     space_to_spec,
 )
 from sb3_r2.r2zero.config import R2ZeroConfig
+from sb3_r2.r2zero.file_bounds import network_bytes, replay_bytes_bound
 from sb3_r2.r2zero.game_replay import GameReplay, is_pickle
 from sb3_r2.r2zero.model_info import check_trained_on, trained_on_from_space
 from sb3_r2.r2zero.policies import compatible_observation_space
@@ -180,7 +182,22 @@ class R2ZeroPersistence:
         objs = safe_custom_objects(
             raw, src, policy_aliases=cls.policy_aliases, custom_objects=custom_objects, trust_pickle=trust_pickle
         )
+        check_member_sizes(blob, src, cls._network_bytes(raw, objs, src))
         return blob, raw, objs
+
+    @classmethod
+    def _network_bytes(cls, raw: dict[str, Any], objs: dict[str, Any], src: str) -> int | None:
+        """Bytes of the network the file's settings describe (:func:`~sb3_r2.r2zero.file_bounds.network_bytes`), or
+        ``None`` where a setting it needs is only pickled (a trusted file)."""
+        if not all(k in objs for k in ("policy_class", "observation_space", "action_space")):
+            return None
+        policy, obs, act = objs["policy_class"], objs["observation_space"], objs["action_space"]
+        kwargs = objs.get("policy_kwargs", raw.get("policy_kwargs") or {})
+        if not (isinstance(policy, type) and issubclass(policy, th.nn.Module)) or not isinstance(kwargs, dict):
+            return None
+        if ":serialized:" in kwargs:  # left pickled for a trusted file
+            return None
+        return network_bytes(policy, obs, act, kwargs, src)
 
     @classmethod
     def _check_saved_settings(cls, raw: dict[str, Any], objs: dict[str, Any], overrides: dict[str, Any], src: str) -> None:
@@ -346,7 +363,7 @@ class R2ZeroPersistence:
             if not isinstance(buf, GameReplay):
                 raise TypeError(f"{path} does not hold an R2Zero replay buffer (got {type(buf).__name__})")
         else:
-            buf = GameReplay.load(path)
+            buf = GameReplay.load(path, max_bytes=replay_bytes_bound(self.observation_space, self.replay_games))
         self.replay_buffer = buf
 
     def _get_resume_state(self) -> dict[str, Any]:
