@@ -30,7 +30,15 @@ from sb3_r2.envs.geometry import (
 )
 from sb3_r2.envs.instances import InstanceSet, load_instances, parse_items
 from sb3_r2.envs.spaces import MaskedDiscrete
-from sb3_r2.envs.state import BinPackState, StateChecks, _Instance, _is_int, action_index, instance_index
+from sb3_r2.envs.state import (
+    BinPackState,
+    StateChecks,
+    _Instance,
+    _is_int,
+    action_index,
+    check_packing_range,
+    instance_index,
+)
 
 __all__ = [
     "ILLEGAL_ACTIONS",
@@ -327,6 +335,7 @@ class BinPackEnv(StateChecks, gym.Env):
             placed[it], pos[it], size[it], extents = True, cpos[a], inst.o_size[row], ext[a]
             if t + 1 < n:
                 rows, cpos, ext, _ = self._candidates(inst, placed, pos, size, extents)
+        check_packing_range(pos, size, inst.items, extents)
         return float(inst.ideal_cost / float(self._cost(extents)))
 
     # ------------------------------------------------------------------ MDP
@@ -422,6 +431,7 @@ class BinPackEnv(StateChecks, gym.Env):
     def episode_summary(self) -> dict[str, Any]:
         """Terminal ``info``: ``placements``, ``cost``, ``ideal_cost``, ``reward`` and ``is_success``."""
         s = self.get_state()
+        check_packing_range(s.pos, s.size, s.inst.items)
         pos, size = self.packing()
         # from the placements themselves, not the state's running extents: C*/C of what is actually packed
         cost = float(self._cost((s.pos + s.size).max(axis=0)))

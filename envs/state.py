@@ -7,6 +7,7 @@ state handed to ``set_state`` before the compiled kernels read it: O(1) per stat
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -21,8 +22,10 @@ def _is_int(x: Any) -> bool:
 
 def action_index(action: Any, what: str = "index") -> int:
     """``action`` as an ``int``: an integer, or anything ``int()`` takes that equals its ``int`` (``3.0``, a numpy
-    scalar or one-element array); otherwise a one-line ``ValueError`` naming ``what`` the action indexes. Shared by the
-    bin-packing and TSP envs' ``step``."""
+    scalar or one-element array); otherwise a one-line ``ValueError`` naming ``what`` the action indexes. Shared by
+    the bin-packing and TSP envs' ``step``. A bool is not an index (``True`` would silently be action 1)."""
+    if isinstance(action, (bool, np.bool_)) or (isinstance(action, np.ndarray) and action.dtype == np.bool_):
+        raise ValueError(f"action must be an integer {what}, got {action!r}")
     try:
         a = int(action)
         ok = a == action
@@ -175,6 +178,38 @@ class StateChecks:
             raise ValueError("state: instance orientation table out of range")
         if n and (inst.cls.min() < 0 or inst.cls.max() >= n):
             raise ValueError("state: instance shape classes out of range")
+        _check_instance_numbers(inst, self.dim)
+
+
+def _check_instance_numbers(inst: _Instance, dim: int) -> None:
+    """The instance's sides in ``[1, MAX_ITEM_SIDE]`` and its volumes and ideal cost those of its items (the reward
+    ``C*/C`` divides by them): once per instance, so a tampered record cannot give a wrong reward or divide by 0."""
+    from sb3_r2.envs.geometry import MAX_ITEM_SIDE, ideal_cost, item_volumes, total_volume
+
+    items = inst.items
+    if items.dtype != _INT or (items.size and (items.min() < 1 or items.max() > MAX_ITEM_SIDE)):
+        raise ValueError(f"state: instance items must be int64 sides in [1, {MAX_ITEM_SIDE}]")
+    if inst.o_size.size and inst.o_size.max() > MAX_ITEM_SIDE:
+        raise ValueError("state: instance orientation table out of range")
+    total = total_volume(items)
+    if not np.array_equal(inst.volumes, item_volumes(items)) or inst.total_volume != float(total):
+        raise ValueError("state: instance volumes are not those of its items")
+    if inst.ideal_cost != ideal_cost(total, dim) or not inst.ideal_cost > 0:
+        raise ValueError(f"state: instance ideal cost {inst.ideal_cost!r} is not that of its items")
+    if not (isinstance(inst.scale, float) and math.isfinite(inst.scale) and inst.scale > 0):
+        raise ValueError(f"state: instance scale {inst.scale!r} is not a positive finite number")
+
+
+def check_packing_range(pos: np.ndarray, size: np.ndarray, items: np.ndarray, extents: np.ndarray | None = None) -> None:
+    """Refuse positions (and ``extents``) a packing of ``items`` cannot have before its reward is computed from them:
+    negative, or beyond all items side by side (O(n), once per finished game, so ``set_state``'s check stays O(1)).
+
+    :raises ValueError: one line.
+    """
+    reach = int(items.max(axis=1).sum()) if len(items) else 0
+    bad = pos.size and (pos.min() < 0 or size.min() < 0 or int((pos + size).max()) > reach)
+    if bad or (extents is not None and (extents.min() < 0 or int(extents.max()) > reach)):
+        raise ValueError(f"state: positions outside [0, {reach}], beyond any packing of its items")
 
 
 _BOOL = np.dtype(np.bool_)

@@ -449,13 +449,17 @@ def test_space_specs_round_trip(space):
 
 
 def _game(rng: np.random.Generator, f: int, moves: int) -> tuple:
+    """A game as self-play stores it: every move has a legal candidate and a policy over its legal ones."""
     m = rng.integers(1, 6, size=moves)
-    return (
-        [rng.random((k, f), dtype=np.float32) for k in m],
-        [rng.random(k) < 0.7 for k in m],
-        [rng.dirichlet(np.ones(k)).astype(np.float32) for k in m],
-        float(rng.choice([-1.0, 1.0])),
-    )
+    masks = [rng.random(k) < 0.7 for k in m]
+    for mk in masks:
+        mk[rng.integers(len(mk))] = True
+    pis = []
+    for mk in masks:
+        p = np.zeros(len(mk), np.float32)
+        p[mk] = rng.dirichlet(np.ones(int(mk.sum())))
+        pis.append(p)
+    return [rng.random((k, f), dtype=np.float32) for k in m], masks, pis, float(rng.choice([-1.0, 1.0]))
 
 
 def _same(a: GameReplay, b: GameReplay) -> bool:

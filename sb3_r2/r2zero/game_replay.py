@@ -215,6 +215,7 @@ class GameReplay:
             )
         if not (np.all(np.isfinite(arr["actions"])) and np.all(np.isfinite(arr["pis"]))):
             raise ValueError("'actions' and 'pis' must be finite")
+        _check_policies(arr["pis"], arr["masks"], m)
         items = arr.get("item_features")
         if items is not None:
             if items.dtype.kind != "f" or items.ndim != 3 or len(items) != len(m) or not np.all(np.isfinite(items)):
@@ -257,6 +258,24 @@ class GameReplay:
         for i, s in enumerate(samples):
             items[i, : len(s[4])] = s[4]
         return actions, mask, pi, z, items
+
+
+def _check_policies(pis: np.ndarray, masks: np.ndarray, counts: np.ndarray) -> None:
+    """Every move's search policy is a distribution over its legal candidates: at least one legal candidate, no
+    negative probability, none on an illegal candidate, and a sum of 1 (the cross-entropy target of the loss)."""
+    if len(masks) == 0:
+        return
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    if not np.all(np.logical_or.reduceat(masks, starts)):
+        raise ValueError("a move has no legal candidate (its mask is all false)")
+    if np.any(pis < 0):
+        raise ValueError("'pis' holds a negative probability")
+    if np.any(pis[~masks] > 0):
+        raise ValueError("'pis' puts probability on an illegal candidate")
+    sums = np.add.reduceat(pis.astype(np.float64), starts)
+    if not np.allclose(sums, 1.0, rtol=0, atol=1e-3):
+        k = int(np.flatnonzero(~np.isclose(sums, 1.0, rtol=0, atol=1e-3))[0])
+        raise ValueError(f"the policy of move {k} sums to {sums[k]:.6g}, not 1")
 
 
 def check_npz_headers(file: str | os.PathLike | IO[bytes], max_bytes: int) -> None:
