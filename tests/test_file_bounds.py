@@ -1,6 +1,7 @@
 """Crafted files cannot exhaust resources: a model zip's members are bounded by the network its own settings
 describe (before any is read), a replay's array headers by the bytes they hold and by the model's settings, and
-the settings themselves have upper bounds (``n_simulations: 10**12`` is refused on loading)."""
+the settings themselves have upper bounds (``n_simulations: 10**12`` is refused on loading); an optimizer state
+that does not fit the network or a counter that is not a count is one line naming the file."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch as th
 
 from sb3_r2.common.serialization import MEMBER_SLACK_BYTES, TENSOR_ROOM
 from sb3_r2.r2zero import R2Zero
@@ -223,3 +225,53 @@ def test_the_models_replay_bound_holds_its_own_replay(tmp_path):
     assert bound is not None and (tmp_path / "d.npz").stat().st_size < bound
     model.load_replay_buffer(tmp_path / "d.npz")
     assert model.replay_buffer.n_games == 2
+
+
+# ------------------------------------------------------------------ crafted optimizer state and counters
+def optimizer_pth(state: dict) -> bytes:
+    buf = io.BytesIO()
+    th.save(state, buf)
+    return buf.getvalue()
+
+
+WRONG_GROUPS = {
+    "state": {0: {"step": th.tensor(1.0), "exp_avg": th.zeros(3), "exp_avg_sq": th.zeros(3)}},
+    "param_groups": [{"lr": 0.001, "params": [0]}],
+}
+
+
+@pytest.mark.parametrize("state, why", [(WRONG_GROUPS, "parameter group"), ({"foo": 1}, "KeyError: 'param_groups'")])
+@pytest.mark.parametrize("how", ["load", "warm_start"])
+def test_an_optimizer_state_that_does_not_fit_is_one_line(tmp_path, state, why, how):
+    path = rewrite(SHIPPED, tmp_path / "m.zip", members={"policy.optimizer.pth": optimizer_pth(state)})
+    from sb3_r2.envs import BinPack2DEnv
+
+    with pytest.raises(ValueError, match=why) as e:
+        if how == "load":
+            R2Zero.load(path, env=BinPack2DEnv(n_items=10), device="cpu")
+        else:
+            R2Zero.warm_start(path, BinPack2DEnv(n_items=10), device="cpu")
+    assert str(e.value).startswith(f"{path}") and "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "name, value", [("_iteration", "5"), ("num_timesteps", "5"), ("_episode_num", -1), ("_n_updates", 1.5)]
+)
+def test_a_counter_that_is_not_a_count_is_refused(tmp_path, name, value):
+    path = rewrite(SHIPPED, tmp_path / "m.zip", data={name: value})
+    with pytest.raises(ValueError, match=f"{path}: bad counter {name}="):
+        R2Zero.load(path, device="cpu")
+
+
+def test_init_model_with_a_crafted_optimizer_is_one_line(tmp_path):
+    model = rewrite(SHIPPED, tmp_path / "m.zip", members={"policy.optimizer.pth": optimizer_pth({"foo": 1})})
+    argv = ["train", "--n-items", "10", "--simulations", "2", "--total-timesteps", "20", "--verbose", "0"]
+    r = subprocess.run(
+        [sys.executable, "-m", "sb3_r2", *argv, "--save", str(tmp_path / "o.zip"), "--init-model", str(model)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "its optimizer state does not fit its network" in r.stderr, r.stderr
+    assert not (tmp_path / "o.zip").exists()

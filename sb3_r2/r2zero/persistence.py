@@ -55,6 +55,9 @@ __all__ = ["R2ZeroPersistence"]
 
 SelfR2Zero = TypeVar("SelfR2Zero", bound="R2ZeroPersistence")
 
+#: the counters of a saved model that a resumed run reads (non-negative integers)
+_COUNTERS = ("num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_episode_num", "_n_updates", "_iteration")
+
 #: the settings of a saved model besides R2ZeroConfig's (BaseAlgorithm's) that loading checks and warm_start keeps
 _BASE_SETTINGS = ("policy_kwargs", "stats_window_size")
 
@@ -270,10 +273,18 @@ class R2ZeroPersistence:
             raise ValueError(f"{src}: its network does not match its settings ({' '.join(lines[1:2]) or lines[0]})") from None
         except (KeyError, TypeError, AttributeError, IndexError, AssertionError) as e:  # a data value of the wrong kind
             raise ValueError(f"{src} is not a valid R2Zero model ({type(e).__name__}: {str(e).splitlines()[0]})") from None
+        except ValueError as e:  # e.g. torch's: an optimizer state whose groups do not fit the network
+            if src in str(e):
+                raise
+            raise ValueError(f"{src}: {str(e).splitlines()[0]}") from None
         desc = model.__dict__.pop(FORMAT_KEY, None)
         window = model._stats_window_size
         if isinstance(window, bool) or not isinstance(window, int) or window < 1:
             raise ValueError(f"{src}: bad setting _stats_window_size={window!r}")
+        for name in _COUNTERS:  # what a resumed run counts on: a string or a negative count fails here, not mid-run
+            value = getattr(model, name, 0)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{src}: bad counter {name}={str(value)[:40]!r} (a non-negative integer)")
         if "trained_on" in raw:
             model.trained_on = check_trained_on(raw["trained_on"], src)
         else:  # a file from before the metadata: what its saved observation space tells (the side is unknown)
@@ -342,7 +353,11 @@ class R2ZeroPersistence:
         except RuntimeError as e:  # other layer sizes: torch lists every mismatch, the first line says enough
             raise ValueError(f"the network in {src} has another architecture: {str(e).splitlines()[0]}") from None
         if "policy.optimizer" in params:
-            model.policy.optimizer.load_state_dict(params["policy.optimizer"])
+            try:
+                model.policy.optimizer.load_state_dict(params["policy.optimizer"])
+            except (ValueError, KeyError, TypeError, IndexError, RuntimeError) as e:
+                why = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+                raise ValueError(f"{src}: its optimizer state does not fit its network ({why[:160]})") from None
         return model
 
     def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
