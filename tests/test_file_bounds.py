@@ -275,3 +275,18 @@ def test_init_model_with_a_crafted_optimizer_is_one_line(tmp_path):
     assert r.returncode == 2, r.stderr
     assert r.stderr.count("\n") == 1 and "its optimizer state does not fit its network" in r.stderr, r.stderr
     assert not (tmp_path / "o.zip").exists()
+
+
+@pytest.mark.parametrize(
+    "data, why",
+    [
+        ({"_sb3_r2": {"action_space": {"type": "Discrete", "n": 5, "start": 0}}}, "the action space must be Discrete"),
+        ({"_reward_buffer_state": 5}, "state must be a RankedRewardBuffer.get_state"),
+    ],
+    ids=["action-space", "ranked-buffer"],
+)
+def test_a_bad_action_space_or_ranked_buffer_state_names_the_file(tmp_path, data, why):
+    path = rewrite(SHIPPED, tmp_path / "m.zip", data=data)
+    with pytest.raises(ValueError, match=why) as e:
+        R2Zero.load(path, device="cpu")
+    assert str(e.value).startswith(f"{path}: ")
