@@ -46,6 +46,29 @@ def _has(argv: Sequence[str], *flags: str) -> bool:
     return any(a in flags or any(a.startswith(f + "=") for f in flags) for a in argv)
 
 
+def _flag_values(argv: Sequence[str], *flags: str) -> list[str]:
+    """The values given to ``flags`` (``-n 5``, ``--n-timesteps=5``)."""
+    out = []
+    for k, a in enumerate(argv):
+        if a in flags and k + 1 < len(argv):
+            out.append(argv[k + 1])
+        out += [a.split("=", 1)[1] for f in flags if a.startswith(f + "=")]
+    return out
+
+
+def _check_counts(argv: Sequence[str]) -> str | None:
+    """Why a count flag is bad (``-n -5`` would train or play nothing, silently), or ``None``."""
+    for flag in ("-n", "--n-timesteps"):
+        for v in _flag_values(argv, flag):
+            try:
+                ok = int(v) >= 1
+            except ValueError:
+                ok = False
+            if not ok:
+                return f"{flag} must be a positive integer, got {v!r}"
+    return None
+
+
 def _algo(argv: Sequence[str]) -> str:
     for k, a in enumerate(argv):
         if a == "--algo" and k + 1 < len(argv):
@@ -87,6 +110,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if importlib.util.find_spec("rl_zoo3") is None:
         print(f'{PROG} {command}: error: rl_zoo3 is not installed: pip install "sb3-r2[zoo]"', file=sys.stderr)
         return 2
+    bad = _check_counts(rest)
+    if bad:
+        print(f"{PROG} {command}: error: {bad}", file=sys.stderr)
+        return 2
     import sb3_r2.envs  # noqa: F401  (registers BinPack2D-v0 and BinPack3D-v0 for the zoo's registry check)
 
     register_algos()
@@ -95,9 +122,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         rest += ["--conf-file", str(HYPERPARAMS[algo])]
     if command == "enjoy" and not _has(rest, "--no-render"):
         rest.append("--no-render")
+    import gymnasium as gym
     from rl_zoo3.enjoy import enjoy
     from rl_zoo3.train import train
 
-    with _zoo_run([f"{PROG} {command}", *rest]):
-        (train if command == "train" else enjoy)()
+    try:
+        with _zoo_run([f"{PROG} {command}", *rest]):
+            (train if command == "train" else enjoy)()
+    except (AssertionError, ValueError, FileNotFoundError, gym.error.Error) as e:
+        # the zoo checks its input with assert (a missing log folder, an unknown env): its message, one line
+        message = " ".join(str(e).split()) or type(e).__name__
+        print(f"{PROG} {command}: error: {message[:300]}", file=sys.stderr)
+        return 2
     return 0
