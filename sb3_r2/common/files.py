@@ -28,6 +28,7 @@ __all__ = [
     "check_writable",
     "check_writable_folder",
     "file_kind",
+    "remove_stale_temps",
     "write_json_atomic",
 ]
 
@@ -47,6 +48,35 @@ def _create_temp(path: str) -> tuple[int, str]:
             return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), tmp
         except FileExistsError:
             continue
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)  # signal 0: only whether it exists
+    except (ProcessLookupError, OverflowError):  # gone, or no pid at all
+        return False
+    except OSError:  # e.g. another user's process: it exists
+        return True
+    return True
+
+
+def remove_stale_temps(path: str) -> list[str]:
+    """Remove the temporary files of writes of ``path`` that a kill left (``.NAME.PID.TOKEN.tmpSUFFIX`` whose
+    process is gone); those of a live process, this one included, are another write in progress and stay.
+
+    :return: the files removed.
+    """
+    folder, name = os.path.split(path)
+    pattern = re.compile(re.escape(f".{name[:120]}.") + r"(\d+)\.[0-9a-f]{8}\.tmp" + re.escape(os.path.splitext(name)[1]))
+    removed = []
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(folder or "."):
+            m = pattern.fullmatch(entry.name)
+            if m and int(m.group(1)) != os.getpid() and not _pid_alive(int(m.group(1))):
+                with contextlib.suppress(OSError):
+                    os.unlink(entry.path)
+                    removed.append(entry.path)
+    return removed
 
 
 def _fsync_folder(folder: str) -> None:
@@ -135,6 +165,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
     _fsync_folder(os.path.dirname(target) or ".")
+    remove_stale_temps(target)  # those of an earlier write of it that a kill cut short
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) -> None:
@@ -159,6 +190,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
             os.unlink(tmp)
         raise
     _fsync_folder(os.path.dirname(target) or ".")
+    remove_stale_temps(target)
 
 
 def write_json_atomic(path: str | os.PathLike, data: Any, *, indent: int | None = None, trailing: str = "") -> None:
