@@ -50,10 +50,14 @@ def generate(
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     lo = [np.zeros(dim, dtype=np.int64)]
     sz = [np.full(dim, side, dtype=np.int64)]
+    # each box's split weight, kept beside the boxes (recomputing it for every box at every split was quadratic in
+    # Python); the same values in the same order as that, so a seed gives the same instance as before
+    weights = [_split_weight(sz[0])]
     while len(sz) < n_items:
-        vol = np.array([float(np.prod(s)) if s.max() >= 2 else 0.0 for s in sz])
+        vol = np.array(weights)
         k = int(rng.choice(len(sz), p=vol / vol.sum()))
         box_lo, box = lo.pop(k), sz.pop(k)
+        weights.pop(k)
         edge = np.where(box >= 2, box, 0).astype(np.float64)
         axis = int(rng.choice(dim, p=edge / edge.sum()))
         e = int(box[axis])
@@ -67,6 +71,7 @@ def generate(
         b_lo[axis] += cut
         lo += [box_lo, b_lo]
         sz += [a, b]
+        weights += [_split_weight(a), _split_weight(b)]
     order = rng.permutation(n_items)
     positions = np.stack(lo)[order]
     sizes = np.stack(sz)[order]
@@ -74,3 +79,8 @@ def generate(
     if return_solution:
         return items, positions, sizes
     return items
+
+
+def _split_weight(box: np.ndarray) -> float:
+    """A box's chance to be split next, up to normalisation: its area/volume, 0 when no edge can be cut."""
+    return float(np.prod(box)) if box.max() >= 2 else 0.0
