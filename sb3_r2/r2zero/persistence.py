@@ -39,6 +39,7 @@ from sb3_r2.common.schedules import schedule_to_spec
 from sb3_r2.common.serialization import (
     FORMAT_KEY,
     FORMAT_VERSION,
+    check_member_sizes,
     encode_kwargs,
     read_model_zip,
     safe_custom_objects,
@@ -46,6 +47,7 @@ from sb3_r2.common.serialization import (
     space_to_spec,
 )
 from sb3_r2.r2zero.config import R2ZeroConfig
+from sb3_r2.r2zero.file_bounds import network_bytes, replay_bytes_bound
 from sb3_r2.r2zero.game_replay import GameReplay, is_pickle
 from sb3_r2.r2zero.model_info import check_trained_on, trained_on_from_space
 from sb3_r2.r2zero.policies import compatible_observation_space
@@ -53,6 +55,9 @@ from sb3_r2.r2zero.policies import compatible_observation_space
 __all__ = ["R2ZeroPersistence"]
 
 SelfR2Zero = TypeVar("SelfR2Zero", bound="R2ZeroPersistence")
+
+#: the counters of a saved model that a resumed run reads (non-negative integers)
+_COUNTERS = ("num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_episode_num", "_n_updates", "_iteration")
 
 #: the settings of a saved model besides R2ZeroConfig's (BaseAlgorithm's) that loading checks and warm_start keeps
 _BASE_SETTINGS = ("policy_kwargs", "stats_window_size")
@@ -186,7 +191,22 @@ class R2ZeroPersistence:
         objs = safe_custom_objects(
             raw, src, policy_aliases=cls.policy_aliases, custom_objects=custom_objects, trust_pickle=trust_pickle
         )
+        check_member_sizes(blob, src, cls._network_bytes(raw, objs, src))
         return blob, raw, objs
+
+    @classmethod
+    def _network_bytes(cls, raw: dict[str, Any], objs: dict[str, Any], src: str) -> int | None:
+        """Bytes of the network the file's settings describe (:func:`~sb3_r2.r2zero.file_bounds.network_bytes`), or
+        ``None`` where a setting it needs is only pickled (a trusted file)."""
+        if not all(k in objs for k in ("policy_class", "observation_space", "action_space")):
+            return None
+        policy, obs, act = objs["policy_class"], objs["observation_space"], objs["action_space"]
+        kwargs = objs.get("policy_kwargs", raw.get("policy_kwargs") or {})
+        if not (isinstance(policy, type) and issubclass(policy, th.nn.Module)) or not isinstance(kwargs, dict):
+            return None
+        if ":serialized:" in kwargs:  # left pickled for a trusted file
+            return None
+        return network_bytes(policy, obs, act, kwargs, src)
 
     @classmethod
     def _check_saved_settings(cls, raw: dict[str, Any], objs: dict[str, Any], overrides: dict[str, Any], src: str) -> None:
@@ -259,10 +279,18 @@ class R2ZeroPersistence:
             raise ValueError(f"{src}: its network does not match its settings ({' '.join(lines[1:2]) or lines[0]})") from None
         except (KeyError, TypeError, AttributeError, IndexError, AssertionError) as e:  # a data value of the wrong kind
             raise ValueError(f"{src} is not a valid R2Zero model ({type(e).__name__}: {str(e).splitlines()[0]})") from None
+        except ValueError as e:  # e.g. torch's: an optimizer state whose groups do not fit the network
+            if src in str(e):
+                raise
+            raise ValueError(f"{src}: {str(e).splitlines()[0]}") from None
         desc = model.__dict__.pop(FORMAT_KEY, None)
         window = model._stats_window_size
         if isinstance(window, bool) or not isinstance(window, int) or window < 1:
             raise ValueError(f"{src}: bad setting _stats_window_size={window!r}")
+        for name in _COUNTERS:  # what a resumed run counts on: a string or a negative count fails here, not mid-run
+            value = getattr(model, name, 0)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{src}: bad counter {name}={str(value)[:40]!r} (a non-negative integer)")
         if "trained_on" in raw:
             model.trained_on = check_trained_on(raw["trained_on"], src)
         else:  # a file from before the metadata: what its saved observation space tells (the side is unknown)
@@ -331,7 +359,11 @@ class R2ZeroPersistence:
         except RuntimeError as e:  # other layer sizes: torch lists every mismatch, the first line says enough
             raise ValueError(f"the network in {src} has another architecture: {str(e).splitlines()[0]}") from None
         if "policy.optimizer" in params:
-            model.policy.optimizer.load_state_dict(params["policy.optimizer"])
+            try:
+                model.policy.optimizer.load_state_dict(params["policy.optimizer"])
+            except (ValueError, KeyError, TypeError, IndexError, RuntimeError) as e:
+                why = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+                raise ValueError(f"{src}: its optimizer state does not fit its network ({why[:160]})") from None
         return model
 
     def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
@@ -352,7 +384,7 @@ class R2ZeroPersistence:
             if not isinstance(buf, GameReplay):
                 raise TypeError(f"{path} does not hold an R2Zero replay buffer (got {type(buf).__name__})")
         else:
-            buf = GameReplay.load(path)
+            buf = GameReplay.load(path, max_bytes=replay_bytes_bound(self.observation_space, self.replay_games))
         self.replay_buffer = buf
 
     def _get_resume_state(self) -> dict[str, Any]:
