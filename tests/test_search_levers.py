@@ -120,7 +120,7 @@ def test_mix_zero_reproduces_the_search_bit_for_bit(model, sets):
 
 def test_mix_changes_the_search_and_its_rollouts_compete_for_the_answer(model, sets):
     plain = model.solve(sets[:2], n_simulations=6, incumbent=True)
-    mixed = model.solve(sets[:2], n_simulations=6, rollout_mix=1.0, incumbent=True)
+    mixed = model.solve(sets[:2], n_simulations=6, rollout_mix=1.0, incumbent=True, rollout=EpRollout(3))
     assert [_key(r) for r in mixed] != [_key(r) for r in plain]
     for items, r in zip(sets, mixed):
         assert check_packing(items, r["positions"], r["sizes"]) == []
@@ -130,8 +130,8 @@ def test_mix_changes_the_search_and_its_rollouts_compete_for_the_answer(model, s
 
 def test_lockstep_gives_the_same_answers_as_one_tree_at_a_time(model, sets):
     kw = {"n_simulations": 6, "rollout_mix": 0.5, "incumbent": True}
-    one = model.solve(sets, n_parallel=1, **kw)
-    four = model.solve(sets, n_parallel=4, **kw)
+    one = model.solve(sets, n_parallel=1, rollout=EpRollout(3), **kw)
+    four = model.solve(sets, n_parallel=4, rollout=EpRollout(3), **kw)
     assert [_key(r) for r in four] == [_key(r) for r in one]
     # and through the runner, a mixed-size file included
     inst = InstanceSet(3, [*sets[:3], generate(3, 7, 10, 2)], ["a", "b", "c", "d"])
@@ -202,11 +202,16 @@ def test_cli_levers_write_checked_solutions(tmp_path, capsys):
         assert check_packing(items, s.positions, s.sizes) == [] and s.extra["source"] in ("played", "tree", "rollout")
 
 
-def test_rollout_registry_refuses_unknown_names_and_other_envs():
-    from sb3_r2.common.leaf_mixing import make_rollout
+def test_rollout_registry_refuses_unknown_names_and_other_dims():
+    from sb3_r2.baselines.rollouts import make_rollout
 
     with pytest.raises(ValueError, match="unknown roll-out policy 'greedy'"):
-        make_rollout("greedy", BinPackEnv.sized_for(3, 4))
-    with pytest.raises(ValueError, match="the ep roll-out needs a bin-packing env, got object"):
-        make_rollout("ep", object())
-    assert isinstance(make_rollout("ep", BinPackEnv.sized_for(2, 4)), EpRollout)
+        make_rollout("greedy", 3)
+    with pytest.raises(ValueError, match="the guillotine roll-out packs 2D instances, not 3D"):
+        make_rollout("guillotine", 3)
+    assert isinstance(make_rollout("ep", 2), EpRollout)
+
+
+def test_solve_refuses_a_mix_without_a_rollout(model, sets):
+    with pytest.raises(ValueError, match="rollout_mix > 0 needs a roll-out policy"):
+        model.solve(sets[0], n_simulations=2, rollout_mix=0.5)

@@ -27,7 +27,10 @@ __all__ = [
     "PROBLEM_METHODS",
     "MissingDependencyError",
     "SolveOptions",
+    "R2_DEFAULT_ROLLOUT",
     "R2_DEFAULT_ROLLOUT_MIX",
+    "ROLLOUTS",
+    "ROLLOUTS_2D",
     "SolveResult",
     "get_method",
     "method_defaults",
@@ -45,6 +48,12 @@ PAPER_SIMULATIONS = 300
 #: mixed into the network's value, with the incumbent (docs/search_levers.md). On 100 side-30 instances per cell it
 #: beat the paper's PUCT-300 without roll-outs in reward and time (docs/results.md, "Side 30").
 R2_DEFAULT_ROLLOUT_MIX = 0.5
+#: the roll-out policies of ``--method r2 --rollout NAME`` (:mod:`sb3_r2.baselines.rollouts` builds them)
+ROLLOUTS = ("ep", "ep-contact", "guillotine", "guillotine-bssf", "portfolio")
+#: the roll-outs that pack 2D instances only
+ROLLOUTS_2D = ("guillotine", "guillotine-bssf")
+#: the roll-out policy of ``--method r2`` by dimension when ``--rollout`` is not given (docs/search_levers.md)
+R2_DEFAULT_ROLLOUT = {2: "ep", 3: "ep"}
 #: simulations per move of a search that mixes roll-outs, by dimension, when ``--simulations`` is not given. 3D: 64,
 #: which keeps a 50-item side-30 instance within 10 s on one core. 2D: 128, whose roll-outs cost a fifth of 3D's: at 64
 #: it ended 3 of 30 side-30 2D-30 instances one unit above the rectpack portfolio (0.9831 against 0.9836), at 128 it was
@@ -71,9 +80,10 @@ class SolveOptions:
     :param incumbent: ``r2`` answers with the best complete packing its search reached anywhere (Schadd et al.
         2008) when it beats the played path; ``None``: on, the default (docs/search_levers.md); ``False``: the
         played path.
-    :param rollout_mix: ``lambda`` of ``r2``'s leaf values ``(1 - lambda) v_net + lambda z_rollout`` with the ``ep``
-        greedy as roll-out (Silver et al. 2016); ``None``: :data:`R2_DEFAULT_ROLLOUT_MIX` on bin packing, ``0`` (the
-        network alone) elsewhere.
+    :param rollout_mix: ``lambda`` of ``r2``'s leaf values ``(1 - lambda) v_net + lambda z_rollout`` (Silver et al.
+        2016); ``None``: :data:`R2_DEFAULT_ROLLOUT_MIX` on bin packing, ``0`` (the network alone) elsewhere.
+    :param rollout: ``r2``'s roll-out policy when it mixes roll-outs, one of :data:`ROLLOUTS`; ``None``:
+        :data:`R2_DEFAULT_ROLLOUT` of the dimension.
     :param trees: ``r2`` solves this many instances of a file together in lockstep (one network call per
         simulation wave for all); the same packings, ``seconds`` is then the batch's time per instance; ``None``: 1.
     :param extra: method-specific options.
@@ -92,6 +102,7 @@ class SolveOptions:
     max_considered_actions: int | None = None
     incumbent: bool | None = None
     rollout_mix: float | None = None
+    rollout: str | None = None
     trees: int | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -115,16 +126,23 @@ _MIXED_BY_DEFAULT = ("r2", "r2-cpsat")
 def method_defaults(method: str, opts: SolveOptions, problem: str = "binpack", dim: int = 3) -> SolveOptions:
     """``opts`` with the settings left ``None`` that ``method`` reads filled in, so a solutions file's header and
     the method see the same values: ``rollout_mix`` (:data:`R2_DEFAULT_ROLLOUT_MIX` for ``r2`` on bin packing, else
-    ``0``) and ``simulations`` (:data:`MIXED_DEFAULT_SIMULATIONS` of ``dim`` with roll-outs,
-    :data:`GUMBEL_DEFAULT_SIMULATIONS` with ``search="gumbel"``, else :data:`PAPER_SIMULATIONS`). Settings already
-    given are kept; so is ``opts`` itself when nothing is missing.
+    ``0``), ``rollout`` (:data:`R2_DEFAULT_ROLLOUT` of ``dim`` when roll-outs are mixed in) and ``simulations``
+    (:data:`MIXED_DEFAULT_SIMULATIONS` of ``dim`` with roll-outs, :data:`GUMBEL_DEFAULT_SIMULATIONS` with
+    ``search="gumbel"``, else :data:`PAPER_SIMULATIONS`). Settings already given are kept;
+    so is ``opts`` itself when nothing is missing.
 
     :param dim: the instances' dimension (bin packing: 2 or 3).
+    :raises ValueError: an unknown ``rollout``, or a 2D-only one for 3D instances.
     """
     changes: dict[str, Any] = {}
     mix = opts.rollout_mix
     if mix is None and method in _MIXED_BY_DEFAULT and problem == "binpack":
         mix = changes["rollout_mix"] = R2_DEFAULT_ROLLOUT_MIX
+    if opts.rollout is not None and (opts.rollout not in ROLLOUTS or (opts.rollout in ROLLOUTS_2D and dim != 2)):
+        what = "packs 2D instances only" if opts.rollout in ROLLOUTS else f"is unknown; choose from {', '.join(ROLLOUTS)}"
+        raise ValueError(f"the roll-out policy {opts.rollout!r} {what}")
+    if mix and opts.rollout is None and problem == "binpack":
+        changes["rollout"] = R2_DEFAULT_ROLLOUT[2 if dim == 2 else 3]
     if opts.simulations is None:
         if mix:
             changes["simulations"] = MIXED_DEFAULT_SIMULATIONS[2 if dim == 2 else 3]

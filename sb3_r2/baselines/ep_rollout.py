@@ -10,20 +10,18 @@ feasible packing all the same (the rules of ``--method ep``'s kernels). One numb
 (:func:`_complete_kernel`), 4x (3D-50) to 6x (2D-30) faster than the loop over ``ep``'s kernels it replaced
 (``benchmarks/bench_rollout.py``), with the same packings (``tests/test_ep_rollout.py`` keeps that loop as the
 reference). :class:`EpRollout` runs it on a batch of leaves and keeps the best completion per instance, a candidate
-for the incumbent answer.
+for the incumbent answer (:class:`~sb3_r2.baselines.rollout_base.CompletionRollout`).
 """
 
 from __future__ import annotations
-
-from typing import Any
 
 import numba as nb
 import numpy as np
 
 from sb3_r2.baselines.extreme_points import _add_points
-from sb3_r2.envs.geometry import bin_cost, from_internal
+from sb3_r2.baselines.rollout_base import CompletionRollout
 
-__all__ = ["EpRollout", "ep_complete", "ep_rollout_for"]
+__all__ = ["EpRollout", "ep_complete"]
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
@@ -258,57 +256,15 @@ def ep_complete(items: np.ndarray, pos: np.ndarray, size: np.ndarray, placed: np
     return out_pos, out_size
 
 
-class EpRollout:
-    """Roll-outs of a batch of :class:`~sb3_r2.envs.binpack.BinPackState` leaves with :func:`ep_complete`.
-
-    Called as ``rollout(states, returns) -> final returns (n,)``: the leaf's return so far plus the completion's
-    reward ``C*/C``. The best completion of each instance (by its ``C*/C``, the first one on ties) is kept in
-    :attr:`best`, keyed by the instance record's ``id`` (the record itself is held, so the id stays unique).
+class EpRollout(CompletionRollout):
+    """Roll-outs of a batch of :class:`~sb3_r2.envs.binpack.BinPackState` leaves with :func:`ep_complete` (the
+    protocol of :class:`~sb3_r2.baselines.rollout_base.CompletionRollout`), 2D or 3D.
 
     :param dim: the env's dimension (2 or 3); states are in internal 3D coordinates.
     :param support: enforce centre-of-gravity support (the env's setting).
     """
 
-    def __init__(self, dim: int, *, support: bool = True) -> None:
-        self.dim, self.support = int(dim), bool(support)
-        self.best: dict[int, tuple[float, Any, np.ndarray, np.ndarray]] = {}
-        self.n_rollouts = 0
+    name = "ep"
 
-    def __call__(self, states: list[Any], returns: np.ndarray) -> np.ndarray:
-        final = np.empty(len(states))
-        for k, st in enumerate(states):
-            inst = st.inst
-            placed = np.flatnonzero(st.placed)
-            placed = placed[np.argsort(st.order[placed], kind="stable")]
-            p, s = ep_complete(
-                inst.items, from_internal(st.pos, self.dim), from_internal(st.size, self.dim), placed, support=self.support
-            )
-            key = id(inst)
-            # the env's own C* and cost rule (packing_reward), so a completion scores as the env would score it
-            reward = float(inst.ideal_cost / float(bin_cost((p + s).max(axis=0))))
-            final[k] = float(returns[k]) + reward
-            best = self.best.get(key)
-            if best is None or best[1] is not inst or reward > best[0]:
-                self.best[key] = (reward, inst, p, s)
-        self.n_rollouts += len(states)
-        return final
-
-    def best_for(self, inst: Any) -> tuple[float, np.ndarray, np.ndarray] | None:
-        """The best completion seen for the instance record ``inst``: ``(C*/C, positions, sizes)``, or ``None``."""
-        best = self.best.get(id(inst))
-        if best is None or best[1] is not inst:
-            return None
-        return best[0], best[2], best[3]
-
-
-def ep_rollout_for(simulator: Any) -> EpRollout:
-    """:class:`EpRollout` for the search's simulator, a :class:`~sb3_r2.envs.binpack.BinPackEnv` (the ``"ep"`` entry
-    of :data:`sb3_r2.common.leaf_mixing.ROLLOUTS`).
-
-    :raises ValueError: another env.
-    """
-    from sb3_r2.envs.binpack import BinPackEnv
-
-    if not isinstance(simulator, BinPackEnv):
-        raise ValueError(f"the ep roll-out needs a bin-packing env, got {type(simulator).__name__}")
-    return EpRollout(simulator.dim, support=simulator.support)
+    def complete(self, items: np.ndarray, pos: np.ndarray, size: np.ndarray, placed: np.ndarray):
+        return ep_complete(items, pos, size, placed, support=self.support)

@@ -391,7 +391,7 @@ def solve_to_file(
     # the header names the settings the method plays with, defaults included
     opts = method_defaults(method, opts, dim=instances.dim)
     options = {k: v for k, v in asdict(opts).items() if k not in ("trust_pickle", "trees")}
-    for k in ("search", "max_considered_actions", "incumbent", "rollout_mix"):  # unset: a header from before them
+    for k in ("search", "max_considered_actions", "incumbent", "rollout_mix", "rollout"):  # unset: a header from before them
         if options[k] is None:
             del options[k]
     if method == "r2" and "incumbent" not in options:  # on by default: a file from before it holds other packings

@@ -40,8 +40,8 @@ def model_for(items: np.ndarray, dim: int, opts: SolveOptions, kind: str = "r2")
 def solve_r2(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """The search guided by the network, ``opts.simulations`` per move (``opts.search``: the model's by default;
     ``opts.incumbent``, ``opts.rollout_mix``: the search-side levers of docs/search_levers.md; unset settings take
-    :func:`~sb3_r2.baselines.method_defaults`: ep roll-outs mixed in at ``lambda = 0.5``, 64 simulations in 3D and
-    128 in 2D)."""
+    :func:`~sb3_r2.baselines.method_defaults`: roll-outs of ``opts.rollout`` (``R2_DEFAULT_ROLLOUT`` of the dimension)
+    mixed in at ``lambda = 0.5``, 64 simulations in 3D and 128 in 2D)."""
     return solve_r2_batch([items], dim, opts)[0]
 
 
@@ -49,6 +49,11 @@ def solve_r2_batch(items_list: list[np.ndarray], dim: int, opts: SolveOptions) -
     """:func:`solve_r2` of several instances searched together in lockstep (``R2Zero.solve``'s ``n_parallel``):
     the same packings as one at a time."""
     opts = method_defaults("r2", opts, dim=dim)
+    rollout = None
+    if opts.rollout_mix:  # one roll-out object for the file: it keeps each instance's best completion
+        from sb3_r2.baselines.rollouts import make_rollout  # local: numba kernels only for the searches that use them
+
+        rollout = make_rollout(opts.rollout, dim, support=opts.support)
     # one search per instance size: the env (and its candidate limit K) is sized for the largest set it holds
     sizes = [len(x) for x in items_list]
     out: list[dict] = [{}] * len(items_list)
@@ -66,6 +71,7 @@ def solve_r2_batch(items_list: list[np.ndarray], dim: int, opts: SolveOptions) -
                 n_parallel=len(group),
                 incumbent=opts.incumbent is not False,  # None: the default, on
                 rollout_mix=opts.rollout_mix,
+                rollout=rollout,
             )
         for k, res in zip(group, solved):
             out[k] = res

@@ -6,39 +6,37 @@ with policy and value networks"), for :class:`~sb3_r2.common.mcts.BatchedMCTS`.
 terminal-value function (R2: the ranked reward of the roll-out's final return against the current threshold, as a
 terminal node reached in the tree would be valued). The priors stay the network's.
 
-Roll-out policies are looked up by name in :data:`ROLLOUTS` (``"module:function"``, imported on first use like the
-solve methods' registry), so the algorithm does not import the heuristics it may roll out with.
+A roll-out policy is an object that satisfies :class:`Rollout`, built by the caller that knows the problem and passed
+in (bin packing: :func:`sb3_r2.baselines.rollouts.make_rollout`), so the search imports no heuristic. A search that
+mixes roll-outs is made as::
+
+    search = make_search(...)                      # sb3_r2.common.mcts, with the network's evaluator
+    search.evaluate = mixed_evaluator(search.evaluate, rollout, search.terminal_value, mix)
+
+and, for the incumbent answer, ``rollout.best_for(instance)`` gives the best completion the roll-outs reached.
 """
 
 from __future__ import annotations
 
-import importlib
-from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from sb3_r2.common.simulators import LeafEvaluator, TerminalValue
 
-__all__ = ["ROLLOUTS", "Rollout", "check_mix", "make_rollout", "mixed_evaluator"]
-
-#: ``(states, returns (n,)) -> final returns (n,)``: one roll-out per leaf to the end of the game.
-Rollout = Callable[[list[Any], np.ndarray], np.ndarray]
-
-#: roll-out policies by name: ``"module:function"``, the function taking the search's simulator and returning a
-#: :data:`Rollout` (it may also offer ``best_for(instance)``, its best completion, an incumbent candidate)
-ROLLOUTS: dict[str, str] = {"ep": "sb3_r2.baselines.ep_rollout:ep_rollout_for"}
+__all__ = ["Rollout", "check_mix", "mixed_evaluator"]
 
 
-def make_rollout(name: str, simulator: Any) -> Rollout:
-    """The roll-out policy ``name`` of :data:`ROLLOUTS` for ``simulator``.
+class Rollout(Protocol):
+    """A roll-out policy: complete every leaf of a wave once (all of them in one call).
 
-    :raises ValueError: an unknown name, or a simulator the policy cannot play.
+    ``rollout(states, returns)`` takes the leaves' states and their returns so far ``(n,)`` and gives the final
+    returns ``(n,)`` of their completions. A policy that keeps its completions (every bin-packing roll-out does) also
+    offers ``best_for(instance) -> (reward, positions, sizes) | None``, its best completion of that instance, an
+    incumbent candidate (:func:`sb3_r2.r2zero.levers.answer` reads it when present).
     """
-    if name not in ROLLOUTS:
-        raise ValueError(f"unknown roll-out policy {name!r}; choose from {', '.join(sorted(ROLLOUTS))}")
-    module, func = ROLLOUTS[name].split(":")
-    return getattr(importlib.import_module(module), func)(simulator)
+
+    def __call__(self, states: list[Any], returns: np.ndarray) -> np.ndarray: ...
 
 
 def check_mix(value: Any, name: str = "rollout_mix") -> float:
@@ -52,7 +50,7 @@ def mixed_evaluator(evaluate: LeafEvaluator, rollout: Rollout, terminal_value: T
     """A leaf evaluator whose values are ``(1 - mix) * v_net + mix * terminal_value(rollout final return)``.
 
     :param evaluate: the network's evaluator (priors ``(n, K)`` and values ``(n,)``).
-    :param rollout: completes every leaf once (all the wave's leaves in one call).
+    :param rollout: a :class:`Rollout` (or any function of its call signature): completes every leaf once.
     :param terminal_value: the search's terminal-value function, read at every call (R2's threshold may move).
     :param mix: ``lambda`` in ``[0, 1]``; ``0`` returns ``evaluate`` itself (no roll-outs at all), ``1`` uses the
         roll-out values alone (the network still gives the priors).

@@ -23,7 +23,9 @@ from sb3_r2.baselines import (
     MIXED_DEFAULT_SIMULATIONS,
     PAPER_SIMULATIONS,
     PROBLEM_METHODS,
+    R2_DEFAULT_ROLLOUT,
     R2_DEFAULT_ROLLOUT_MIX,
+    ROLLOUTS,
     MissingDependencyError,
     SolveOptions,
     score,
@@ -132,6 +134,14 @@ def add_solve_options(
         f"{R2_DEFAULT_ROLLOUT_MIX} on bin packing; 0: the network's value alone, the paper's search)",
     )
     p.add_argument(
+        "--rollout",
+        choices=ROLLOUTS,
+        default=None,
+        help="--method r2: the roll-out policy mixed into the leaf values (default: "
+        f"{R2_DEFAULT_ROLLOUT[2]} in 2D, {R2_DEFAULT_ROLLOUT[3]} in 3D; guillotine and guillotine-bssf: 2D only; "
+        "portfolio: several per leaf, the best taken)",
+    )
+    p.add_argument(
         "--trees",
         type=positive_int,
         default=None,
@@ -170,6 +180,7 @@ def options_from_args(args: argparse.Namespace) -> SolveOptions:
         max_considered_actions=args.max_considered_actions,
         incumbent=args.incumbent,
         rollout_mix=args.rollout_mix,
+        rollout=args.rollout,
         trees=args.trees,
     )
 
@@ -191,11 +202,14 @@ def _check_search_flags(args: argparse.Namespace) -> None:
         ("--max-considered-actions", args.max_considered_actions),
         ("--incumbent", args.incumbent),
         ("--rollout-mix", args.rollout_mix),
+        ("--rollout", args.rollout),
         ("--trees", args.trees),
     )
     given = [flag for flag, value in flags if value is not None]
     if given and args.method != "r2":
         raise CliError(f"{given[0]} applies to --method r2 only (the search guided by a network), not {args.method}")
+    if args.rollout is not None and args.rollout_mix == 0:
+        raise CliError("--rollout needs roll-outs mixed into the leaf values: --rollout-mix above 0")
     if args.max_considered_actions is not None and args.search == "puct":
         raise CliError("--max-considered-actions applies to --search gumbel, not puct")
 

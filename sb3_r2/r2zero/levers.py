@@ -3,8 +3,8 @@
 * **incumbent** (Schadd et al. 2008, single-player MCTS): the answer is the best complete solution the search reached
   anywhere in its trees (:meth:`~sb3_r2.common.mcts.BatchedMCTS.take_incumbent`), or, with roll-outs, the best
   roll-out completion, when it beats the played path; ties keep the played path.
-* **roll-out mixing** (Silver et al. 2016): leaf values ``(1 - lambda) v + lambda z`` with the extreme-point greedy
-  as roll-out policy (:mod:`sb3_r2.common.leaf_mixing`, its ``"ep"`` roll-out).
+* **roll-out mixing** (Silver et al. 2016): leaf values ``(1 - lambda) v + lambda z`` with a roll-out policy passed in
+  (:mod:`sb3_r2.common.leaf_mixing`; bin packing's are :mod:`sb3_r2.baselines.rollouts`).
 
 This module turns a finished :class:`~sb3_r2.common.game_driver.GameRecord` into the answer, and recovers the action
 path of an incumbent found in a tree by replaying its placements in the env.
@@ -55,7 +55,7 @@ def answer(game: GameRecord, *, env: Any, start: Any, rollout: Any = None) -> di
     :param rollout: the roll-out policy whose best completions compete (``best_for(instance)``), or ``None``.
     :return: ``{"reward", "actions", "info", "state", "source"}``; ``source`` is ``"played"``, ``"tree"`` or
         ``"rollout"``. A roll-out answer has ``state`` ``None`` and ``"positions"``/``"sizes"`` instead, and its
-        ``actions`` are ``None`` (``ep``'s moves need not be env candidates).
+        ``actions`` are ``None`` (a roll-out's moves need not be env candidates).
     """
     best: dict[str, Any] = {
         "reward": game.episode_return, "actions": game.moves, "info": game.info, "state": game.state, "source": "played"

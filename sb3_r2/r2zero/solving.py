@@ -15,7 +15,7 @@ import numpy as np
 import torch as th
 
 from sb3_r2.common.game_driver import GameRecord, play_games
-from sb3_r2.common.leaf_mixing import check_mix, make_rollout, mixed_evaluator
+from sb3_r2.common.leaf_mixing import Rollout, check_mix, mixed_evaluator
 from sb3_r2.common.mcts import as_simulator
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.r2zero.array_inputs import tsp_states
@@ -64,6 +64,7 @@ class R2ZeroSolving:
         max_considered_actions: int | None = None,
         incumbent: bool = True,
         rollout_mix: float = 0.0,
+        rollout: Rollout | None = None,
     ) -> dict[str, Any] | list[dict[str, Any]]:
         """Solve with the search guided by the network, deterministically: no exploration noise, tree reuse, and
         the search's choice at every move (PUCT: the most visited; Gumbel: sequential halving's survivor).
@@ -87,13 +88,16 @@ class R2ZeroSolving:
         :param incumbent: answer with the best complete packing the search reached anywhere in its trees (and,
             with ``rollout_mix``, the best roll-out completion) when it beats the played path (Schadd et al. 2008's
             single-player MCTS); the result then says where it came from, ``"source"``: ``"played"``, ``"tree"`` or
-            ``"rollout"`` (whose ``"actions"`` are ``None``: ``ep``'s moves need not be env candidates). On by
+            ``"rollout"`` (whose ``"actions"`` are ``None``: a roll-out's moves need not be env candidates). On by
             default: the search is the same, the answer never worse (docs/search_levers.md: 14 of 20 3D-20 side-30
             packings better, mean 0.847 to 0.876, at the same time); ``False``: the played path, as before. Bin packing
             only (it replays the placements): other envs answer with the played path.
         :param rollout_mix: ``lambda`` of AlphaGo's leaf value ``(1 - lambda) v + lambda z`` (Silver et al. 2016), ``z``
-            the ranked return of one extreme-point greedy completion of the leaf (bin packing only); ``0``: the
-            network alone, as before.
+            the ranked return of one completion of the leaf by ``rollout``; ``0``: the network alone, as before.
+        :param rollout: the roll-out policy (:class:`~sb3_r2.common.leaf_mixing.Rollout`), needed when ``rollout_mix``
+            is above 0; built by the caller that knows the problem, e.g. for bin packing
+            ``sb3_r2.baselines.rollouts.make_rollout("ep", dim, support=support)``. One object may serve many calls:
+            it keeps its best completion per instance record.
         :return: per game ``{"reward", "actions", "info"}`` (plus ``"positions"``, ``"sizes"`` for item arrays,
             ``"tour"``, ``"length"`` for coordinate arrays); a list for a list of instances, envs or states.
         """
@@ -107,9 +111,16 @@ class R2ZeroSolving:
         if not isinstance(incumbent, bool):
             raise ValueError(f"incumbent must be True or False, got {incumbent!r}")
         mix = check_mix(rollout_mix)
+        if mix > 0 and rollout is None:
+            raise ValueError(
+                "rollout_mix > 0 needs a roll-out policy: pass rollout= (bin packing: "
+                "sb3_r2.baselines.rollouts.make_rollout(name, dim, support=...))"
+            )
+        if rollout is not None and not callable(rollout):
+            raise ValueError(f"rollout must be a roll-out policy (callable on states and returns), got {rollout!r}")
         if isinstance(n_parallel, bool) or not isinstance(n_parallel, (int, np.integer)) or n_parallel < 1:
             raise ValueError(f"n_parallel must be an integer >= 1, got {n_parallel!r}")
-        levers = {"incumbent": incumbent, "mix": mix}
+        levers = {"incumbent": incumbent, "mix": mix, "rollout": rollout}
         with torch_threads(self.n_threads):
             return self._solve(
                 env_or_items,
@@ -130,7 +141,7 @@ class R2ZeroSolving:
             tree_search = self._make_search(sim, len(states), c_puct=c_puct, search=search, max_considered_actions=m)
             rollout = None
             if levers["mix"] > 0:
-                rollout = make_rollout("ep", sim)
+                rollout = levers["rollout"]
                 net = tree_search.evaluate
                 tree_search.evaluate = mixed_evaluator(net, rollout, tree_search.terminal_value, levers["mix"])
             # the incumbent's answer replays its placements and reads its packing back from the env: bin packing only
