@@ -1,13 +1,16 @@
-"""Speed of the ep roll-out (:func:`sb3_r2.baselines.ep_rollout.ep_complete`) on search-like leaves.
+"""Speed of a roll-out policy (``--rollout``, default ``ep``: :func:`sb3_r2.baselines.ep_rollout.ep_complete`) on
+search-like leaves.
 
 Example (the numbers of the roll-out kernel's commit)::
 
     .venv/bin/python benchmarks/bench_rollout.py --dim 3 --items 50 --side 30 --count 4
+    .venv/bin/python benchmarks/bench_rollout.py --dim 2 --items 30 --side 30 --count 4 --rollout guillotine
 
 Each of ``--count`` generated instances is played once to the end by uniformly random legal moves of
 :class:`~sb3_r2.envs.binpack.BinPackEnv`; the state before every move is a leaf (prefixes of 0 to ``N - 1``
 items, as a search meets them), and each leaf is completed ``--repeat`` times. One tiny roll-out runs first so
-that compilation (numba) is not timed. Prints the mean process CPU time (``time.process_time``) per roll-out.
+that compilation (numba) is not timed. Prints the mean process CPU time (``time.process_time``) per roll-out and the
+mean reward ``C*/C`` of the completions.
 """
 
 from __future__ import annotations
@@ -18,10 +21,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sb3_r2.baselines.ep_rollout import ep_complete
+from sb3_r2.baselines import ROLLOUTS
+from sb3_r2.baselines.rollouts import make_rollout
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.generator import generate
-from sb3_r2.envs.geometry import from_internal
+from sb3_r2.envs.geometry import from_internal, packing_reward
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -33,6 +37,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--repeat", type=int, default=3, help="roll-outs per leaf (default: 3)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-support", action="store_true", help="roll out without the support rule")
+    p.add_argument("--rollout", choices=ROLLOUTS, default="ep", help="the roll-out policy (default: ep)")
     return p.parse_args(argv)
 
 
@@ -56,18 +61,20 @@ def leaves(dim: int, n: int, side: int, count: int, seed: int) -> list[tuple]:
 def main(argv: Sequence[str] | None = None) -> None:
     args = parse_args(argv)
     support = not args.no_support
+    complete = make_rollout(args.rollout, args.dim, support=support).complete
     todo = leaves(args.dim, args.items, args.side, args.count, args.seed)
     tiny = generate(args.dim, 3, 4, 0)
-    ep_complete(tiny, np.zeros_like(tiny), np.zeros_like(tiny), np.zeros(0, np.int64), support=support)
+    complete(tiny, np.zeros_like(tiny), np.zeros_like(tiny), np.zeros(0, np.int64))
     t0 = time.process_time()
     for _ in range(args.repeat):
         for items, pos, size, placed in todo:
-            ep_complete(items, pos, size, placed, support=support)
+            complete(items, pos, size, placed)
     spent = time.process_time() - t0
     calls = args.repeat * len(todo)
+    reward = np.mean([packing_reward(items, *complete(items, pos, size, placed)) for items, pos, size, placed in todo])
     print(
-        f"{args.dim}D-{args.items} side {args.side} support={support}: {calls} roll-outs, "
-        f"{1000 * spent / calls:.3f} ms CPU per roll-out"
+        f"{args.rollout} {args.dim}D-{args.items} side {args.side} support={support}: {calls} roll-outs, "
+        f"{1000 * spent / calls:.3f} ms CPU per roll-out, mean reward {reward:.4f}"
     )
 
 
