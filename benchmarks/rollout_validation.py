@@ -49,6 +49,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--cells", type=_cell, nargs="+", default=[(2, 30), (2, 50), (3, 30)], help="e.g. 2d-30 3d-30")
     p.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS), help="roll-outs (and rectpack) to run")
     p.add_argument("--seed", type=int, default=1, help="the validation set's seed (default: 1; the test sets' is 0)")
+    p.add_argument(
+        "--rectpack-time-limit",
+        type=float,
+        default=None,
+        help="rectpack's wall seconds per instance (default: its 2 s); on a loaded machine 2 s of wall time leave it a "
+        "fraction of its CPU time (its arm is then rectpack-{T}s)",
+    )
     return p.parse_args(argv)
 
 
@@ -62,18 +69,24 @@ def run(args: argparse.Namespace) -> dict[tuple[int, int], dict[str, dict]]:
         for arm in args.arms:
             if (dim == 3 and arm in ROLLOUTS_2D) or (dim == 3 and arm == "rectpack"):
                 continue
-            path = os.path.join(args.out, "solutions", f"{dim}d_{n}_{arm}.json")
-            cpu_path = os.path.join(args.out, "cpu", f"{dim}d_{n}_{arm}.json")
+            label = arm
+            if arm == "rectpack" and args.rectpack_time_limit is not None:
+                label = f"rectpack-{args.rectpack_time_limit:g}s"
+            path = os.path.join(args.out, "solutions", f"{dim}d_{n}_{label}.json")
+            cpu_path = os.path.join(args.out, "cpu", f"{dim}d_{n}_{label}.json")
             if not os.path.exists(path):
-                method, opts = ("rectpack", SolveOptions()) if arm == "rectpack" else ("r2", SolveOptions(rollout=arm))
+                if arm == "rectpack":
+                    method, opts = "rectpack", SolveOptions(time_limit=args.rectpack_time_limit)
+                else:
+                    method, opts = "r2", SolveOptions(rollout=arm)
                 t0 = time.process_time()
                 _, kept = solve_to_file(path, inst, method, opts)
                 cpu = (time.process_time() - t0) / len(inst) if kept == 0 else None
                 write_json_atomic(cpu_path, {"cpu_s_per_instance": cpu})
-                print(f"{dim}D-{n} {arm}: {cpu} CPU s per instance", flush=True)
+                print(f"{dim}D-{n} {label}: {cpu} CPU s per instance", flush=True)
             cpu = json.loads(open(cpu_path).read())["cpu_s_per_instance"] if os.path.exists(cpu_path) else None
             rewards = np.array([score(s) for s in load_solutions(path)[2]])
-            out[(dim, n)][arm] = {"rewards": rewards, "cpu": cpu}
+            out[(dim, n)][label] = {"rewards": rewards, "cpu": cpu}
     return out
 
 
@@ -92,14 +105,14 @@ def report(results: dict[tuple[int, int], dict[str, dict]], count: int, seed: in
     ]
     for (dim, n), arms in results.items():
         ep = arms.get("ep")
-        rp = arms.get("rectpack")
+        rp = next((r for a, r in arms.items() if a.startswith("rectpack")), None)
         for arm, r in arms.items():
             rew, cpu = r["rewards"], r["cpu"]
             opt = 100.0 * float(np.mean(rew >= 1.0 - 1e-12))
             lines.append(
                 f"| {dim}D-{n} | {arm} | {rew.mean():.4f} | {opt:.0f}% | {'-' if cpu is None else f'{cpu:.2f}'} | "
                 f"{_wtl(rew, ep['rewards']) if ep is not None and arm != 'ep' else ''} | "
-                f"{_wtl(rew, rp['rewards']) if rp is not None and arm != 'rectpack' else ''} |"
+                f"{_wtl(rew, rp['rewards']) if rp is not None and not arm.startswith('rectpack') else ''} |"
             )
     return "\n".join(lines) + "\n"
 
