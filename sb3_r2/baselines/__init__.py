@@ -44,7 +44,7 @@ __all__ = [
 GUMBEL_DEFAULT_SIMULATIONS = 64
 #: simulations per move of MCTS methods otherwise (the paper's sec. 5 setting)
 PAPER_SIMULATIONS = 300
-#: ``lambda`` of ``--method r2``'s leaf values on bin packing when ``--rollout-mix`` is not given: ep greedy roll-outs
+#: ``lambda`` of ``--method r2``'s leaf values on bin packing when ``--rollout-mix`` is not given: greedy roll-outs
 #: mixed into the network's value, with the incumbent (docs/search_levers.md). On 100 side-30 instances per cell it
 #: beat the paper's PUCT-300 without roll-outs in reward and time (docs/results.md, "Side 30").
 R2_DEFAULT_ROLLOUT_MIX = 0.5
@@ -52,8 +52,10 @@ R2_DEFAULT_ROLLOUT_MIX = 0.5
 ROLLOUTS = ("ep", "ep-contact", "guillotine", "guillotine-bssf", "portfolio")
 #: the roll-outs that pack 2D instances only
 ROLLOUTS_2D = ("guillotine", "guillotine-bssf")
-#: the roll-out policy of ``--method r2`` by dimension when ``--rollout`` is not given (docs/search_levers.md)
-R2_DEFAULT_ROLLOUT = {2: "ep", 3: "ep"}
+#: the roll-out policy of ``--method r2`` by dimension when ``--rollout`` is not given: the best of each dimension's
+#: roll-outs on a side-30 validation set (seed 1) apart from the benchmark's test sets (docs/search_levers.md,
+#: "Roll-out policies"): in 2D the guillotine packer, in 3D the extreme-point greedy with the contact merit
+R2_DEFAULT_ROLLOUT = {2: "guillotine", 3: "ep-contact"}
 #: simulations per move of a search that mixes roll-outs, by dimension, when ``--simulations`` is not given. 3D: 64,
 #: which keeps a 50-item side-30 instance within 10 s on one core. 2D: 128, whose roll-outs cost a fifth of 3D's: at 64
 #: it ended 3 of 30 side-30 2D-30 instances one unit above the rectpack portfolio (0.9831 against 0.9836), at 128 it was
@@ -119,7 +121,7 @@ class SolveResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-#: methods whose search mixes ep roll-outs by default on bin packing (``r2-cpsat`` runs ``r2`` first)
+#: methods whose search mixes roll-outs by default on bin packing (``r2-cpsat`` runs ``r2`` first)
 _MIXED_BY_DEFAULT = ("r2", "r2-cpsat")
 
 

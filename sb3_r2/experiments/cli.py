@@ -130,7 +130,7 @@ def add_solve_options(
         type=_mix,
         default=None,
         metavar="LAMBDA",
-        help="--method r2: leaf value (1 - LAMBDA) v_net + LAMBDA z of an ep greedy roll-out (default: "
+        help="--method r2: leaf value (1 - LAMBDA) v_net + LAMBDA z of a greedy roll-out (--rollout; default: "
         f"{R2_DEFAULT_ROLLOUT_MIX} on bin packing; 0: the network's value alone, the paper's search)",
     )
     p.add_argument(
