@@ -128,6 +128,17 @@ def test_guillotine_recovers_a_guillotine_tiling_given_in_cut_order(fit, split, 
     assert packing_reward(items, p, s) == 1.0 and p[:k].tolist() == pos[:k].tolist()
 
 
+def test_guillotine_refuses_bad_input():
+    items = generate(2, 4, 5, 0)
+    zero, empty = np.zeros_like(items), np.zeros(0, np.int64)
+    with pytest.raises(ValueError, match="packs 2D items"):
+        guillotine_complete(generate(3, 4, 5, 0), np.zeros((4, 3)), np.zeros((4, 3)), empty)
+    with pytest.raises(ValueError, match="unknown guillotine rule 'bl'"):
+        guillotine_complete(items, zero, zero, empty, fit="bl")
+    with pytest.raises(ValueError, match="order must list every unplaced item once"):
+        guillotine_complete(items, zero, zero, empty, order=np.array([0, 1, 1, 2]))
+
+
 @settings(max_examples=30, deadline=None)
 @given(dim=st.integers(2, 3), n=st.integers(2, 16), seed=st.integers(0, 10_000), support=st.booleans())
 def test_the_portfolio_is_never_worse_than_its_best_member(dim, n, seed, support):

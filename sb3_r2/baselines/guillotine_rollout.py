@@ -284,7 +284,7 @@ def guillotine_complete(
     :param split: ``"minas"`` (minimise area) or ``"slas"`` (shorter leftover axis).
     :param order: the unplaced items in the order to place them; ``None``: decreasing area, then longest side.
     :return: ``(positions, sizes)`` of the complete packing, shape ``(N, 2)`` int64 each.
-    :raises ValueError: items that are not 2D, or an unknown rule.
+    :raises ValueError: items that are not 2D, an unknown rule, or an order that is not the unplaced items.
     """
     items = np.asarray(items, dtype=np.int64)
     if items.ndim != 2 or items.shape[1] != 2:
@@ -297,14 +297,16 @@ def guillotine_complete(
     placed = np.asarray(placed, dtype=np.int64)
     lo = np.ascontiguousarray(np.asarray(pos, dtype=np.int64)[placed])
     sz = np.ascontiguousarray(np.asarray(size, dtype=np.int64)[placed])
+    free = np.ones(n, np.bool_)
+    free[placed] = False
     if order is None:
-        free = np.ones(n, np.bool_)
-        free[placed] = False
         rest = np.flatnonzero(free)
         area = np.prod(items[rest], axis=1).astype(np.float64)
         rest = rest[np.lexsort((rest, -items[rest].max(axis=1), -area))]
     else:
         rest = np.asarray(order, dtype=np.int64)
+        if sorted(rest.tolist()) != np.flatnonzero(free).tolist():
+            raise ValueError("order must list every unplaced item once")
     out_pos = np.empty((n, 2), np.int64)
     out_size = np.empty((n, 2), np.int64)
     out_pos[placed], out_size[placed] = lo, sz
