@@ -111,9 +111,14 @@ def tsp_solution_record(s: TSPSolution) -> dict[str, Any]:
 
 
 def save_tsp_solutions(
-    path: str | os.PathLike, solver: str, solutions: list[TSPSolution], instances: TSPInstanceSet | None = None
+    path: str | os.PathLike,
+    solver: str,
+    solutions: list[TSPSolution],
+    instances: TSPInstanceSet | None = None,
+    settings: dict[str, Any] | None = None,
 ) -> None:
-    """Write a TSP solutions file; with ``instances``, every tour is checked and its length recomputed first.
+    """Write a TSP solutions file; with ``instances``, every tour is checked and its length recomputed first;
+    ``settings`` (the method's settings, defaults included) go into the header as ``"settings"``.
 
     :raises ValueError: a tour that is not a permutation of its instance's cities from 0, or a wrong length.
     """
@@ -122,7 +127,10 @@ def save_tsp_solutions(
         for s in solutions:
             check_solution(s, by_id[s.id])
     out = [tsp_solution_record(s) for s in solutions]
-    write_json_atomic(path, {"format": SOLUTIONS_FORMAT, "problem": "tsp", "solver": solver, "solutions": out})
+    head: dict[str, Any] = {"format": SOLUTIONS_FORMAT, "problem": "tsp", "solver": solver}
+    if settings is not None:
+        head["settings"] = settings
+    write_json_atomic(path, {**head, "solutions": out})
 
 
 def check_solution(s: TSPSolution, coords: np.ndarray) -> None:

@@ -122,6 +122,8 @@ def method_defaults(method: str, opts: SolveOptions, problem: str = "binpack", d
     :param dim: the instances' dimension (bin packing: 2 or 3).
     """
     changes: dict[str, Any] = {}
+    if method == "r2" and problem == "tsp":
+        return _tsp_r2_defaults(opts)
     mix = opts.rollout_mix
     if mix is None and method in _MIXED_BY_DEFAULT and problem == "binpack":
         mix = changes["rollout_mix"] = R2_DEFAULT_ROLLOUT_MIX
@@ -132,6 +134,26 @@ def method_defaults(method: str, opts: SolveOptions, problem: str = "binpack", d
             changes["simulations"] = GUMBEL_DEFAULT_SIMULATIONS
         else:
             changes["simulations"] = PAPER_SIMULATIONS
+    return replace(opts, **changes) if changes else opts
+
+
+def _tsp_r2_defaults(opts: SolveOptions) -> SolveOptions:
+    """``opts`` with the unset settings of ``r2`` on the TSP at :mod:`sb3_r2.baselines.tsp`'s ``R2_TSP_*`` defaults
+    (the multi-start search of :mod:`sb3_r2.baselines.tsp.multi_start`)."""
+    from sb3_r2.baselines import tsp
+
+    changes: dict[str, Any] = {}
+    if opts.search is None:
+        changes["search"] = tsp.R2_TSP_SEARCH
+    if opts.rollout_mix is None:
+        changes["rollout_mix"] = tsp.R2_TSP_ROLLOUT_MIX
+    if opts.simulations is None:
+        changes["simulations"] = tsp.R2_TSP_SIMULATIONS
+    extra = dict(opts.extra)
+    extra.setdefault("tsp_starts", tsp.R2_TSP_STARTS)
+    extra.setdefault("tsp_transforms", tsp.R2_TSP_TRANSFORMS)
+    if extra != opts.extra:
+        changes["extra"] = extra
     return replace(opts, **changes) if changes else opts
 
 

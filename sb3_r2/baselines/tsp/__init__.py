@@ -13,7 +13,29 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TSPResult", "TSP_METHODS", "rotate_to_start"]
+__all__ = [
+    "R2_TSP_ROLLOUT_MIX",
+    "R2_TSP_SEARCH",
+    "R2_TSP_SIMULATIONS",
+    "R2_TSP_STARTS",
+    "R2_TSP_TRANSFORMS",
+    "TSPResult",
+    "TSP_METHODS",
+    "rotate_to_start",
+]
+
+# Defaults of ``sb3-r2 solve --problem tsp --method r2`` (:mod:`sb3_r2.baselines.tsp.multi_start`), chosen on a
+# validation set of its own seed (docs/tsp.md, "Choosing the defaults"); each is recorded in the solutions header.
+#: simulations per move
+R2_TSP_SIMULATIONS = 16
+#: start cities searched per instance (POMO's multiple starts)
+R2_TSP_STARTS = 1
+#: symmetries of the unit square searched per start (POMO's x8 augmentation)
+R2_TSP_TRANSFORMS = 8
+#: ``lambda`` of the leaf values ``(1 - lambda) v_net + lambda z_rollout``
+R2_TSP_ROLLOUT_MIX = 1.0
+#: the tree search
+R2_TSP_SEARCH = "gumbel"
 
 
 @dataclass

@@ -8,6 +8,7 @@ import os
 import sys
 import time
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -16,7 +17,7 @@ from sb3_r2.common.files import check_writable
 from sb3_r2.envs.tsp.instances import TSPInstanceSet, TSPSolution, save_tsp_solutions
 from sb3_r2.envs.tsp.tours import check_tour, tour_length
 
-__all__ = ["solve_tsp_instance", "solve_tsp_instances", "solve_tsp_to_file"]
+__all__ = ["method_settings", "solve_tsp_instance", "solve_tsp_instances", "solve_tsp_to_file"]
 
 
 def solve_tsp_instance(method: str, opts: SolveOptions, iid: str, coords: np.ndarray) -> TSPSolution:
@@ -70,5 +71,23 @@ def solve_tsp_to_file(
     get_method(method, "tsp")
     check_writable(path)
     sols = solve_tsp_instances(instances, method, opts, progress=progress)
-    save_tsp_solutions(path, method, sols, instances)
+    save_tsp_solutions(path, method, sols, instances, settings=method_settings(method, opts))
     return sols
+
+
+def method_settings(method: str, opts: SolveOptions) -> dict[str, Any] | None:
+    """The settings ``method`` plays with, defaults included (a solutions file's ``"settings"``): ``r2``'s search
+    settings; ``None`` for the other methods (their settings are per tour, e.g. OR-Tools' ``time_limit``)."""
+    if method != "r2":
+        return None
+    opts = method_defaults(method, opts, "tsp")
+    out: dict[str, Any] = {"model": opts.model, "simulations": opts.simulations, "search": opts.search}
+    if opts.incumbent is False:
+        out["incumbent"] = False
+        return out
+    out["rollout_mix"] = opts.rollout_mix
+    out["starts"] = int(opts.extra["tsp_starts"])
+    out["transforms"] = int(opts.extra["tsp_transforms"])
+    if opts.max_considered_actions is not None:
+        out["max_considered_actions"] = opts.max_considered_actions
+    return out

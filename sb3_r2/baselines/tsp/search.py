@@ -29,20 +29,37 @@ def _model(coords: np.ndarray, opts: SolveOptions):
 
 
 def solve_r2(coords: np.ndarray, opts: SolveOptions) -> TSPResult:
-    """The search guided by the network, ``opts.simulations`` per move."""
+    """The search guided by the network (:func:`~sb3_r2.baselines.tsp.multi_start.search_tour`): ``opts.simulations``
+    per move on ``extra["tsp_starts"]`` start cities times ``extra["tsp_transforms"]`` symmetries, roll-outs mixed
+    with ``opts.rollout_mix``, the best 2-opt-polished incumbent kept; unset settings take the ``R2_TSP_*`` defaults
+    of :mod:`sb3_r2.baselines.tsp`. ``opts.incumbent=False``: the played path of one tree, as the model plays it
+    (``R2Zero.solve``), without roll-outs, variants or 2-opt.
+    """
+    from sb3_r2.baselines.tsp.multi_start import search_tour
+
     opts = method_defaults("r2", opts, "tsp")
     model = _model(coords, opts)
+    if opts.incumbent is False:
+        with torch_threads(1):
+            res = model.solve(
+                np.asarray(coords),
+                n_simulations=opts.simulations,
+                search=opts.search,
+                max_considered_actions=opts.max_considered_actions,
+            )
+        return TSPResult(np.asarray(res["tour"], np.int64), extra={"simulations": opts.simulations, "search": opts.search})
     with torch_threads(1):
-        res = model.solve(
+        found = search_tour(
+            model,
             np.asarray(coords),
             n_simulations=opts.simulations,
+            n_starts=int(opts.extra["tsp_starts"]),
+            n_transforms=int(opts.extra["tsp_transforms"]),
             search=opts.search,
             max_considered_actions=opts.max_considered_actions,
+            rollout_mix=opts.rollout_mix,
         )
-    extra = {"simulations": opts.simulations}
-    if (opts.search or model.search) != "puct":
-        extra["search"] = opts.search or model.search
-    return TSPResult(np.asarray(res["tour"], np.int64), extra=extra)
+    return TSPResult(found.tour, extra={"source": found.source, "played_length": found.played[0]})
 
 
 def solve_r2_net(coords: np.ndarray, opts: SolveOptions) -> TSPResult:
