@@ -124,7 +124,8 @@ def test_rollouts_return_valid_completions_of_the_leaf(pts, seed):
         best = ro.best_for(state.inst)
         assert best is not None and best[0] == pytest.approx(length, rel=1e-9)
     nn = complete_nearest(state.tour, int(state.t), state.visited, state.inst.dist)
-    assert tour_cost(TSPRollout(env._terminal_reward).complete(state), state.inst.dist) <= tour_cost(nn, state.inst.dist) + 1e-12
+    improved = TSPRollout(env._terminal_reward).complete(state)
+    assert tour_cost(improved, state.inst.dist) <= tour_cost(nn, state.inst.dist) + 1e-12
 
 
 def test_the_rollout_needs_a_tsp_env():
