@@ -29,9 +29,7 @@ from sb3_r2.envs.tsp.env import nearest_neighbour_tour
 from sb3_r2.experiments.cli import main
 from sb3_r2.r2zero.inference import load_model
 
-coords_st = st.integers(4, 14).flatmap(
-    lambda n: st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1)), min_size=n, max_size=n)
-)
+coords_st = st.integers(4, 14).flatmap(lambda n: st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1)), min_size=n, max_size=n))
 
 
 @pytest.fixture(scope="module")
