@@ -55,9 +55,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_config_arguments(a, exclude=("n_threads",))
     a.add_argument(
         "--policy",
-        choices=("SetPolicy", "AttentionSetPolicy"),
+        choices=("SetPolicy", "AttentionSetPolicy", "TSPAttentionPolicy"),
         default="SetPolicy",
-        help="the network: the paper's set network, or candidates attending to the unplaced items (default: SetPolicy)",
+        help="the network: the paper's set network, candidates attending to the unplaced items, or (TSP-v0) an "
+        "attention encoder over all cities (default: SetPolicy)",
     )
     a.add_argument("--embed-dim", type=positive_int, default=128, help="candidate embedding width (default: 128)")
     a.add_argument("--n-layers", type=positive_int, default=2, help="layers of the candidate MLP (default: 2)")

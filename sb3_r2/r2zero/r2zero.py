@@ -43,6 +43,7 @@ from sb3_r2.r2zero.persistence import R2ZeroPersistence
 from sb3_r2.r2zero.policies import SetPolicy
 from sb3_r2.r2zero.search_plumbing import R2ZeroSearchPlumbing
 from sb3_r2.r2zero.solving import R2ZeroSolving
+from sb3_r2.r2zero.tsp_attention import TSPAttentionPolicy
 
 __all__ = ["GameReplay", "R2Zero"]
 
@@ -63,8 +64,9 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
     """Ranked Reward (R2) self-play with MCTS (Laterre et al. 2018, Algorithm 1).
 
     :param policy: ``"SetPolicy"`` (the paper's network, sec. 4.2, the default everywhere), ``"AttentionSetPolicy"``
-        (:class:`~sb3_r2.r2zero.attention.AttentionSetPolicy`: candidates attend to the unplaced items) or a
-        :class:`~sb3_r2.r2zero.policies.SetPolicy` subclass.
+        (:class:`~sb3_r2.r2zero.attention.AttentionSetPolicy`: candidates attend to the unplaced items),
+        ``"TSPAttentionPolicy"`` (:class:`~sb3_r2.r2zero.tsp_attention.TSPAttentionPolicy`: Kool et al. 2019's
+        encoder over all cities, for ``TSP-v0``) or a :class:`~sb3_r2.r2zero.policies.SetPolicy` subclass.
     :param env: a searchable env (``get_state``/``set_state``, :mod:`sb3_r2.common.protocol`) with a
         candidate-set ``Dict`` observation, e.g. ``BinPack2D-v0``; an env id string is made with
         ``gymnasium.make``. Other small ``Discrete`` envs are searched through deep copies. One env, not a
@@ -128,6 +130,7 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
         "SetPolicy": SetPolicy,
         "AttentionSetPolicy": AttentionSetPolicy,
+        "TSPAttentionPolicy": TSPAttentionPolicy,
     }
     policy: SetPolicy
 
