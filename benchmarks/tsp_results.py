@@ -10,8 +10,9 @@ instance, with process CPU seconds beside them (the machine may be shared).
 
 The full measurement::
 
-    python benchmarks/tsp_results.py --n 20 --ref-time-limit 5
-    python benchmarks/tsp_results.py --n 50 --ref-time-limit 10 --count-for r2=20 mcts=20
+    python benchmarks/tsp_results.py --n 20 --ref-time-limit 5 --count-for mcts-200=20 r2-played-100=30 r2-played-300=10
+    python benchmarks/tsp_results.py --n 50 --ref-time-limit 10 --count-for mcts-200=10 r2-played-100=10 \
+        --arms nearest insertion 2opt ortools-1s mcts-200 r2-net r2-played-100 r2
 
 Outputs in ``--out-dir`` (default ``docs/results/tsp``): one solutions file per method and size
 (``tsp{N}_{label}.json``; a file already there for the same instances is read instead of solving again, so a
@@ -28,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions
-from sb3_r2.baselines.tsp.runner import solve_tsp_instance
+from sb3_r2.baselines.tsp.runner import method_settings, solve_tsp_instance
 from sb3_r2.envs.tsp import TSPInstanceSet, TSPSolution, generate_coords, load_tsp_solutions, save_tsp_solutions
 
 REPO = Path(__file__).resolve().parents[1]
@@ -40,8 +41,11 @@ ARMS: dict[str, tuple[str, dict]] = {
     "ortools-1s": ("ortools", {"time_limit": 1.0}),
     "mcts-200": ("mcts", {"simulations": 200}),
     "r2-net": ("r2-net", {}),
-    "r2-100": ("r2", {"simulations": 100}),
-    "r2-300": ("r2", {"simulations": 300}),
+    # the played path of one Gumbel tree (no roll-outs, variants or 2-opt): what r2 was before the multi-start search
+    "r2-played-100": ("r2", {"simulations": 100, "incumbent": False}),
+    "r2-played-300": ("r2", {"simulations": 300, "incumbent": False}),
+    # the defaults of sb3-r2 solve --problem tsp --method r2 (sb3_r2.baselines.tsp.R2_TSP_*)
+    "r2": ("r2", {}),
 }
 
 
@@ -64,7 +68,7 @@ def run_arm(path: Path, inst: TSPInstanceSet, method: str, opts: SolveOptions) -
         s = solve_tsp_instance(method, opts, iid, c)
         s.extra["cpu_seconds"] = time.process_time() - cpu
         sols.append(s)
-    save_tsp_solutions(path, method, sols, inst)
+    save_tsp_solutions(path, method, sols, inst, settings=method_settings(method, opts))
     return sols
 
 
