@@ -50,6 +50,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="TSP-v0's terminal reward: minus the length, or minus the length over the nearest-neighbour tour's, "
         "which makes the returns of different instances comparable for the ranking (default: nn_ratio)",
     )
+    e.add_argument(
+        "--tsp-threshold",
+        choices=("greedy", "self-play"),
+        default="greedy",
+        help="TSP-v0: the ranking buffer the model is saved with: refilled with the returns of the network's own "
+        "greedy tours on fresh instances when training ends (sb3_r2.r2zero.threshold_calibration), or the "
+        "self-play games' as played (default: greedy)",
+    )
     a = p.add_argument_group("R2Zero (paper defaults, sec. 5)")
     a.add_argument("--total-timesteps", type=positive_int, required=True, help="moves to play in total")
     add_config_arguments(a, exclude=("n_threads",))
@@ -367,7 +375,8 @@ def run(args: argparse.Namespace) -> int:
         # the checkpoint's env wins, as its model's settings do
         args.env, args.n_items, args.side = (record.get(k, getattr(args, k)) for k in ("env", "n_items", "side"))
     env_id = args.env if ":" in args.env else f"sb3_r2:{args.env}"
-    if gym.registry.get(env_id.split(":")[-1]) is gym.registry.get("TSP-v0"):  # --n-items counts cities; no --side
+    is_tsp = gym.registry.get(env_id.split(":")[-1]) is gym.registry.get("TSP-v0")
+    if is_tsp:  # --n-items counts cities; no --side
         env = gym.make(env_id, n_cities=args.n_items, reward=args.tsp_reward)
     else:
         env = gym.make(env_id, n_items=args.n_items, side=args.side)
@@ -472,6 +481,11 @@ def run(args: argparse.Namespace) -> int:
         if stop.received is not None:
             print(f"sb3-r2 train: interrupted ({signal.Signals(stop.received).name}), saving the model as it is")
         stopped_before_save = stop.received is not None
+        if is_tsp and args.tsp_threshold == "greedy" and not stopped_before_save and model.percentile is not None:
+            # the self-play buffer ranks noisy games; inference plays without noise (threshold_calibration)
+            from sb3_r2.r2zero.threshold_calibration import calibrate_threshold
+
+            calibrate_threshold(model, args.n_items)
         with atomic_path(save) as tmp:
             model.save(tmp)
         if replay_path is not None:

@@ -141,11 +141,13 @@ def greedy_tour(model, coords: np.ndarray) -> tuple[np.ndarray, float]:
 
     env = TSPEnv(n_cities=len(coords))
     obs, _ = env.reset(options={"coords": coords})
-    net = model.policy.net
-    device = next(net.parameters()).device
+    policy = model.policy
+    device = next(policy.net.parameters()).device
+    item_key = getattr(policy, "item_key", None)  # an attention policy reads the cities too
     done, info = False, {}
     while not done:
         actions, mask = (th.as_tensor(obs[key][None], device=device) for key in ("actions", "action_mask"))
-        logits, _ = net(actions, mask)
+        cities = None if item_key is None else th.as_tensor(obs[item_key][None], device=device)
+        logits, _ = policy.forward_candidates(actions, mask, cities)
         obs, _, done, _, info = env.step(int(logits[0].argmax()))
     return np.asarray(info["tour"], np.int64), float(info["length"])
