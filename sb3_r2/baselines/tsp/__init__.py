@@ -27,13 +27,13 @@ __all__ = [
 # Defaults of ``sb3-r2 solve --problem tsp --method r2`` (:mod:`sb3_r2.baselines.tsp.multi_start`), chosen on a
 # validation set of its own seed (docs/tsp.md, "Choosing the defaults"); each is recorded in the solutions header.
 #: simulations per move
-R2_TSP_SIMULATIONS = 16
+R2_TSP_SIMULATIONS = 8
 #: start cities searched per instance (POMO's multiple starts)
-R2_TSP_STARTS = 1
+R2_TSP_STARTS = 4
 #: symmetries of the unit square searched per start (POMO's x8 augmentation)
 R2_TSP_TRANSFORMS = 8
 #: ``lambda`` of the leaf values ``(1 - lambda) v_net + lambda z_rollout``
-R2_TSP_ROLLOUT_MIX = 1.0
+R2_TSP_ROLLOUT_MIX = 0.0
 #: the tree search
 R2_TSP_SEARCH = "gumbel"
 
