@@ -52,3 +52,18 @@ def test_a_rank_free_model_has_no_threshold_to_calibrate():
     model = R2Zero("SetPolicy", TSPEnv(n_cities=5), percentile=None, seed=0, policy_kwargs={"embed_dim": 8, "head_dim": 8})
     with pytest.raises(ValueError, match="Rank-Free"):
         calibrate_threshold(model, 5)
+
+
+@pytest.mark.parametrize("mode", ["greedy", "self-play"])
+def test_train_cli_saves_the_calibrated_buffer_by_default(tmp_path, mode):
+    from sb3_r2.experiments.cli import main
+
+    path = tmp_path / "m.zip"
+    argv = ["train", "--env", "TSP-v0", "--n-items", "5", "--total-timesteps", "20", "--simulations", "2"]
+    argv += ["--reward-buffer-size", "10", "--batch-size", "4", "--embed-dim", "8", "--head-dim", "8"]
+    argv += ["--tsp-threshold", mode, "--save", str(path)]
+    assert main(argv) == 0
+    model = R2Zero.load(path)
+    greedy = greedy_returns(model, 5, 10, seed=0x7459)
+    same = np.array_equal(model.reward_buffer.values, greedy)
+    assert same == (mode == "greedy")
