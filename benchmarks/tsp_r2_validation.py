@@ -17,12 +17,21 @@ import time
 
 import numpy as np
 
+from sb3_r2.baselines.tsp import rotate_to_start
 from sb3_r2.baselines.tsp.heuristics import two_opt
-from sb3_r2.baselines.tsp.multi_start import search_tour
+from sb3_r2.baselines.tsp.local_search import polish
+from sb3_r2.baselines.tsp.multi_start import search_tour, start_permutation
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.envs.tsp import check_tour, distance_matrix, generate_coords, tour_length
 from sb3_r2.envs.tsp.env import nearest_neighbour_tour
 from sb3_r2.r2zero.inference import load_model
+
+
+def _start_tour(coords: np.ndarray, start: int) -> np.ndarray:
+    """2-opt from the nearest-neighbour tour from ``start``, in the instance's labels from city 0."""
+    perm = start_permutation(len(coords), start)
+    d = distance_matrix(coords[perm])
+    return rotate_to_start(perm[polish(nearest_neighbour_tour(d), d)])
 
 
 def main() -> None:
@@ -42,6 +51,17 @@ def main() -> None:
     for c in coords:
         d = distance_matrix(c)
         ref.append(tour_length(c, two_opt(nearest_neighbour_tour(d), d)))
+    # the control: 2-opt from the nearest-neighbour tour of every start city, the best kept
+    multi, cpu = [], 0.0
+    for c, r in zip(coords, ref):
+        t0 = time.process_time()
+        best = min(tour_length(c, _start_tour(c, s)) for s in range(len(c)))
+        cpu += time.process_time() - t0
+        multi.append(best / r - 1)
+    print(
+        f"control, 2-opt from nearest neighbour of every start city: {100 * np.mean(multi):.2f}% "
+        f"to 2opt, {cpu / len(coords):.4f} CPU s / instance"
+    )
     model = load_model(None, problem="tsp", n_cities=args.n)
     print(f"TSP-{args.n}, {args.count} validation instances (seed {args.seed}); gap to 2opt; CPU s per instance")
     print("| search | simulations | starts | transforms | mix | mean gap to 2opt | CPU s / instance |")
