@@ -18,6 +18,7 @@ from sb3_r2.baselines import (
     method_defaults,
 )
 from sb3_r2.baselines.search_methods import solve_r2
+from sb3_r2.baselines.tsp import R2_TSP_ROLLOUT_MIX, R2_TSP_SIMULATIONS
 from sb3_r2.envs.generator import generate
 from sb3_r2.experiments.cli import main
 
@@ -32,8 +33,10 @@ from sb3_r2.experiments.cli import main
         ("r2", "binpack", 3, {"rollout_mix": 0.0, "search": "gumbel"}, 0.0, GUMBEL_DEFAULT_SIMULATIONS),
         ("r2", "binpack", 3, {"simulations": 300}, R2_DEFAULT_ROLLOUT_MIX, 300),
         ("r2", "binpack", 2, {"rollout_mix": 0.25, "simulations": 8}, 0.25, 8),
-        ("r2", "tsp", 2, {}, None, PAPER_SIMULATIONS),
-        ("r2", "tsp", 2, {"search": "gumbel"}, None, GUMBEL_DEFAULT_SIMULATIONS),
+        ("r2", "tsp", 2, {}, R2_TSP_ROLLOUT_MIX, R2_TSP_SIMULATIONS),
+        ("r2", "tsp", 2, {"search": "gumbel", "rollout_mix": 0.5}, 0.5, R2_TSP_SIMULATIONS),
+        ("r2", "tsp", 2, {"simulations": 100}, R2_TSP_ROLLOUT_MIX, 100),
+        ("mcts", "tsp", 2, {}, None, PAPER_SIMULATIONS),
         ("mcts", "binpack", 2, {}, None, PAPER_SIMULATIONS),
         ("ep", "binpack", 3, {}, None, PAPER_SIMULATIONS),
     ],
