@@ -190,3 +190,19 @@ def test_solve_cli_writes_checked_tours_and_the_settings_header(tmp_path):
         assert s["length"] == pytest.approx(tour_length(coords[s["id"]], s["tour"]), abs=1e-12)
         assert s["length"] <= s["played_length"] + 1e-12
         assert rotate_to_start(s["tour"]).tolist() == s["tour"]
+
+
+def test_no_incumbent_plays_one_tree_and_rollout_mix_runs_the_rollouts(tmp_path):
+    inst = tmp_path / "t.json"
+    assert main(["generate", "--problem", "tsp", "--n-items", "7", "--count", "1", "--seed", "4", "--out", str(inst)]) == 0
+    for flags, key in ((["--no-incumbent"], "incumbent"), (["--rollout-mix", "1"], "rollout_mix")):
+        out = tmp_path / f"{key}.json"
+        argv = ["solve", "--method", "r2", "--simulations", "2", *flags, "--instances", str(inst), "--out", str(out)]
+        assert main([*argv, "--quiet"]) == 0
+        data = json.loads(out.read_text())
+        assert key in data["settings"]
+        assert not check_tour(data["solutions"][0]["tour"], 7)
+    assert json.loads((tmp_path / "incumbent.json").read_text())["settings"] == {
+        "model": None, "simulations": 2, "search": "gumbel", "incumbent": False
+    }  # fmt: skip
+    assert json.loads((tmp_path / "rollout_mix.json").read_text())["settings"]["rollout_mix"] == 1.0

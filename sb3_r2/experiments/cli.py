@@ -128,8 +128,9 @@ def add_solve_options(
         type=_mix,
         default=None,
         metavar="LAMBDA",
-        help="--method r2: leaf value (1 - LAMBDA) v_net + LAMBDA z of an ep greedy roll-out (default: "
-        f"{R2_DEFAULT_ROLLOUT_MIX} on bin packing; 0: the network's value alone, the paper's search)",
+        help="--method r2: leaf value (1 - LAMBDA) v_net + LAMBDA z of a greedy roll-out (ep on bin packing, nearest "
+        f"neighbour then 2-opt on the TSP; default: {R2_DEFAULT_ROLLOUT_MIX} on bin packing, 0 on the TSP; 0: the "
+        "network's value alone, the paper's search)",
     )
     p.add_argument(
         "--trees",
