@@ -32,7 +32,14 @@ from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
 from sb3_r2.common.files import check_writable, check_writable_folder
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
 from sb3_r2.experiments.argtypes import ARG_TYPES, non_negative_float, non_negative_int, positive_int
-from sb3_r2.experiments.train_env import DEFAULT_ENV, make_train_env, settings_from_record, spent_from_record
+from sb3_r2.experiments.train_env import (
+    DEFAULT_ENV,
+    add_tsp_arguments,
+    calibrate_tsp_threshold,
+    make_train_env,
+    settings_from_record,
+    spent_from_record,
+)
 from sb3_r2.experiments.train_outputs import check_apart, check_space, learn_or_disk_full, save_final
 from sb3_r2.r2zero.config import config_fields
 
@@ -46,21 +53,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     e.add_argument("--env", default=None, help=f"environment id (default: {DEFAULT_ENV})")
     e.add_argument("--n-items", type=positive_int, default=10, help="items per instance (default: 10)")
     e.add_argument("--side", type=positive_int, default=10, help="side of the square/cube cut into items (default: 10)")
-    e.add_argument(
-        "--tsp-reward",
-        choices=("length", "nn_ratio"),
-        default="nn_ratio",
-        help="TSP-v0's terminal reward: minus the length, or minus the length over the nearest-neighbour tour's, "
-        "which makes the returns of different instances comparable for the ranking (default: nn_ratio)",
-    )
+    add_tsp_arguments(e)
     a = p.add_argument_group("R2Zero (paper defaults, sec. 5)")
     a.add_argument("--total-timesteps", type=positive_int, required=True, help="moves to play in total")
     add_config_arguments(a, exclude=("n_threads",))
     a.add_argument(
         "--policy",
-        choices=("SetPolicy", "AttentionSetPolicy"),
+        choices=("SetPolicy", "AttentionSetPolicy", "TSPAttentionPolicy"),
         default="SetPolicy",
-        help="the network: the paper's set network, or candidates attending to the unplaced items (default: SetPolicy)",
+        help="the network: the paper's set network, candidates attending to the unplaced items, or (TSP-v0) an "
+        "attention encoder over all cities (default: SetPolicy)",
     )
     a.add_argument("--embed-dim", type=positive_int, default=128, help="candidate embedding width (default: 128)")
     a.add_argument("--n-layers", type=positive_int, default=2, help="layers of the candidate MLP (default: 2)")
@@ -476,6 +478,8 @@ def run(args: argparse.Namespace) -> int:
         if stop.received is not None:
             print(f"sb3-r2 train: interrupted ({signal.Signals(stop.received).name}), saving the model as it is")
         stopped_before_save = stop.received is not None
+        if not stopped_before_save:
+            calibrate_tsp_threshold(model, env, args.n_items, args.tsp_threshold)
         save_final(model, save, replay_path, reserves=reserves, full=full, checkpoint=checkpoint)
         if stop.received is not None and not stopped_before_save:
             print(f"sb3-r2 train: interrupted ({signal.Signals(stop.received).name}) while saving the model")

@@ -93,3 +93,35 @@ def make_train_env(env: str, n_items: int, side: int, tsp_reward: str) -> Any:
         return gym.make(env_id, **kwargs)
     except TypeError as e:  # an env of another kind: it takes no n_items/side
         raise ValueError(f"--env {env}: not an environment R2Zero trains on here ({e})") from None
+
+
+def calibrate_tsp_threshold(model: Any, env: Any, n_cities: int, mode: str) -> None:
+    """With ``mode="greedy"`` on ``TSP-v0``, refill the model's ranking buffer with its own greedy tours' returns
+    before it is saved: self-play ranks noisy games, inference plays without noise
+    (:mod:`sb3_r2.r2zero.threshold_calibration`). Anything else leaves the model as it is."""
+    from sb3_r2.envs.tsp import TSPEnv
+
+    if mode != "greedy" or model.percentile is None or not isinstance(env.unwrapped, TSPEnv):
+        return
+    from sb3_r2.r2zero.threshold_calibration import calibrate_threshold
+
+    calibrate_threshold(model, n_cities)
+
+
+def add_tsp_arguments(group: Any) -> None:
+    """``train``'s TSP-v0 flags: the terminal reward, and the ranking buffer the model is saved with."""
+    group.add_argument(
+        "--tsp-reward",
+        choices=("length", "nn_ratio"),
+        default="nn_ratio",
+        help="TSP-v0's terminal reward: minus the length, or minus the length over the nearest-neighbour tour's, "
+        "which makes the returns of different instances comparable for the ranking (default: nn_ratio)",
+    )
+    group.add_argument(
+        "--tsp-threshold",
+        choices=("greedy", "self-play"),
+        default="greedy",
+        help="TSP-v0: the ranking buffer the model is saved with: refilled with the returns of the network's own "
+        "greedy tours on fresh instances when training ends (sb3_r2.r2zero.threshold_calibration), or the "
+        "self-play games' as played (default: greedy)",
+    )
