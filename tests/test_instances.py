@@ -21,7 +21,8 @@ from sb3_r2.envs import (
     save_instances,
     save_solutions,
 )
-from sb3_r2.envs.instances import PARTIAL_FORMAT, append_solution, load_appended_solutions, open_appended_solutions
+from sb3_r2.envs.instances import PARTIAL_FORMAT
+from sb3_r2.envs.partial_solutions import append_solution, load_appended_solutions, open_appended_solutions
 
 
 @settings(max_examples=60, deadline=None)

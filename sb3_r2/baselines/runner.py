@@ -31,10 +31,9 @@ from sb3_r2.envs.instances import (
     InstanceFileError,
     InstanceSet,
     Solution,
-    append_solution,
-    open_appended_solutions,
     save_solutions,
 )
+from sb3_r2.envs.partial_solutions import append_solution, open_appended_solutions
 
 __all__ = [
     "MODEL_METHODS",
