@@ -135,6 +135,26 @@ def run_cells(args: argparse.Namespace) -> list[dict]:
     return rows
 
 
+def stored_rows(path: str, rows: list[dict]) -> list[dict]:
+    """The rows of ``path`` (a ``results.csv`` of this script) on the cells and instances of ``rows``, as numbers;
+    a method ``rows`` holds too is renamed ``METHOD@stored``, so that the report sets the two runs side by side."""
+    played = {(r["dim"], r["n_items"], r["method"]) for r in rows}
+    instances = {(r["dim"], r["n_items"], r["instance"]) for r in rows}
+    out = []
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            dim, n = int(r["dim"]), int(r["n_items"])
+            if (dim, n, r["instance"]) not in instances:
+                continue
+            method = r["method"] + ("@stored" if (dim, n, r["method"]) in played else "")
+            row = {"dim": dim, "n_items": n, "method": method, "instance": r["instance"], "reward": float(r["reward"])}
+            row["seconds"] = float(r["seconds"])
+            if r.get("utilisation") not in (None, ""):
+                row["utilisation"] = float(r["utilisation"])
+            out.append(row)
+    return out
+
+
 def _wins(mine: dict[str, float], theirs: dict[str, float]) -> str:
     common = [i for i in mine if i in theirs]
     diff = np.array([mine[i] - theirs[i] for i in common])
@@ -153,7 +173,8 @@ def report(rows: list[dict], count: int, reference: str = "r2", generator: dict 
     lines = []
     for dim in sorted({r["dim"] for r in rows}, reverse=True):
         sizes = sorted({n for d, n, _ in cells if d == dim})
-        methods = [m for m in METHODS if any((dim, n, m) in cells for n in sizes)]
+        held = {m for d, _, m in cells if d == dim}
+        methods = [m for m in METHODS if m in held] + sorted(held - set(METHODS))  # then --stored's renamed rows
         if generator is None or generator.get("name") == "cut":
             lines += [f"### {dim}D, side {SIDE} (total {'volume 27,000' if dim == 3 else 'area 900'})", ""]
         else:
@@ -259,6 +280,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--model-dir", default=None, help="use binpack{d}d_{n}_s30.zip from here where it exists")
     p.add_argument("--figures", default=None, help="folder for side30_{d}d.png and side30_packings.png")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--stored",
+        default=None,
+        help="a results.csv of an earlier run on the same sets (e.g. docs/results/side30.csv): its rows of this run's "
+        "cells join the report, a method this run also played as METHOD@stored",
+    )
     args = p.parse_args(argv)
     if args.generator == "uniform":
         try:
@@ -268,6 +295,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = run_cells(args)
     if not rows:
         return 0
+    if args.stored:
+        rows += stored_rows(args.stored, rows)
     with open(os.path.join(args.out, "results.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()

@@ -35,3 +35,23 @@ def test_report_counts_r2s_wins_per_instance():
     ]
     text = side30.report(rows, 2)
     assert "| lego | 1/1/0 |" in text and "| r2 | 0.850 (± 0.050) · 0% · 1.00 s |" in text
+
+
+def test_stored_rows_join_the_report_renamed_where_played_again(tmp_path):
+    rows = [
+        {"dim": 2, "n_items": 20, "method": "r2", "instance": i, "reward": r, "seconds": 1.0}
+        for i, r in [("a", 0.99), ("b", 0.9)]
+    ]
+    stored = tmp_path / "results.csv"
+    stored.write_text(
+        "dim,n_items,method,instance,reward,seconds\n"
+        "2,20,r2,a,0.98,0.5\n2,20,r2,b,0.95,0.5\n2,20,rectpack,a,0.99,2.0\n2,20,rectpack,b,0.9,2.0\n"
+        "2,20,rectpack,z,0.1,2.0\n2,30,rectpack,a,0.1,2.0\n"  # another instance, another cell: left out
+    )
+    got = side30.stored_rows(str(stored), rows)
+    assert sorted((r["method"], r["instance"]) for r in got) == [
+        ("r2@stored", "a"), ("r2@stored", "b"), ("rectpack", "a"), ("rectpack", "b")
+    ]
+    text = side30.report(rows + got, 2)
+    assert "| rectpack | 0/2/0 |" in text and "| r2@stored | 1/0/1 |" in text
+    assert "| r2@stored | 0.965 (± 0.015) · 0% · 0.50 s |" in text
