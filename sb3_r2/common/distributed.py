@@ -29,6 +29,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from sb3_r2.common.expert_selfplay import expert_evaluator
 from sb3_r2.common.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
 from sb3_r2.common.mcts import as_simulator, make_search, ranked_values
 
@@ -106,6 +107,7 @@ class WorkerSpec(NamedTuple):
     :param n_simulations: simulations per move.
     :param temperature: move sampling temperature (PUCT), a float or a function of the move index.
     :param n_threads: torch CPU threads of the worker.
+    :param rollout_mix: expert self-play's ``lambda`` (:func:`~sb3_r2.common.expert_selfplay.expert_evaluator`), 0: off.
     """
 
     env: Any
@@ -117,6 +119,7 @@ class WorkerSpec(NamedTuple):
     n_simulations: int
     temperature: float | Callable[[int], float]
     n_threads: int | None
+    rollout_mix: float = 0.0
 
 
 class Chunk(NamedTuple):
@@ -227,6 +230,7 @@ class GameWorker:
             items = obs[0][key][None] if len(obs) == 1 else np.stack([o[key] for o in obs])
             return self.policy.evaluate_numpy(actions, masks, items)
 
+        evaluate, _ = expert_evaluator(evaluate, self.sim, terminal, spec.rollout_mix)
         search = make_search(
             self.sim, evaluate, terminal, n_trees=len(chunk.starts), n_actions=self.n_actions, rng=rng, **spec.search
         )

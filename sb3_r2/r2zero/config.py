@@ -146,6 +146,33 @@ class R2ZeroConfig:
     max_policy_lag: int = _setting(
         1, _at_least(1), "async: iterations a game's weights may lag the learner's (default: 1)", type="positive_int"
     )
+    chunk_games: int = _setting(
+        25,
+        _at_least(1),
+        "workers: games per chunk, at most n_parallel_games; not the worker count, so results do not depend on it "
+        "(default: 25, two chunks of the 50 games)",
+        type="positive_int",
+        metavar="N",
+    )
+    # self-play levers (sb3_r2.r2zero.selfplay_levers, docs/training.md), each off by default until it wins at equal CPU
+    selfplay_rollout_mix: float = _setting(
+        0.0, _fraction, "expert self-play: lambda of the ep roll-out in leaf values, 0 = off (default: 0)", type="float"
+    )
+    selfplay_incumbent: bool = _setting(
+        False,
+        _bool,
+        "expert self-play: the ranking buffer B holds each game's best packing its search found (else the played one)",
+        action="store_true",
+    )
+    mirror_augment: bool = _setting(
+        False, _bool, "add every game's x- (3D: x-, y-, xy-) mirrored states to D", action="store_true"
+    )
+    self_competition: bool = _setting(
+        False,
+        _bool,
+        "rank each game against the network's greedy play of the same instance, not the buffer's percentile",
+        action="store_true",
+    )
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

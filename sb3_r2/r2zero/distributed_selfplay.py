@@ -4,7 +4,8 @@
 Each iteration (R2 paper, Algorithm 1) it
 
 1. draws the ``episodes_per_iteration`` start states from the learner's env, in game order, and cuts them into
-   chunks of ``n_parallel_games`` (the lockstep batch of one worker; :class:`~sb3_r2.common.distributed.Chunk`),
+   chunks of ``min(chunk_games, n_parallel_games)`` games (the lockstep batch of one worker, never a function of the
+   worker count; :class:`~sb3_r2.common.distributed.Chunk`),
    each with a generator seeded from ``(seed, iteration, first game index)``;
 2. puts the network weights in Ray's object store once (``ray.put``) with the frozen ranking threshold of the
    iteration, and hands chunks to idle workers (:class:`~sb3_r2.common.distributed.GameWorker`);
@@ -67,13 +68,14 @@ class DistributedSelfPlay:
             n_simulations=model.n_simulations,
             temperature=model.temperature,
             n_threads=1 if model.n_threads is None else model.n_threads,
+            rollout_mix=model.selfplay_rollout_mix,
         )
         self._spec = self.ray.put(spec)
-        n_chunks = -(-model.episodes_per_iteration // min(model.n_parallel_games, model.episodes_per_iteration))
+        n_chunks = -(-model.episodes_per_iteration // self.chunk_size)
         if n_chunks < model.n_workers:
             warnings.warn(
-                f"R2Zero: an iteration has {n_chunks} chunk(s) of n_parallel_games={model.n_parallel_games} games for "
-                f"n_workers={model.n_workers}: {model.n_workers - n_chunks} worker(s) idle; lower n_parallel_games",
+                f"R2Zero: an iteration has {n_chunks} chunk(s) of {self.chunk_size} games for "
+                f"n_workers={model.n_workers}: {model.n_workers - n_chunks} worker(s) idle; lower chunk_games",
                 stacklevel=4,
             )
         cpus = self.ray.cluster_resources().get("CPU", 0)
@@ -92,15 +94,22 @@ class DistributedSelfPlay:
         self._results: dict[int, PlayedChunk] = {}
         self._plans: dict[int, list[int]] = {}  # iteration -> its chunks' seqs
         self._seq = 0
+        self._starts: dict[int, list[Any]] = {}  # seq -> its chunk's start states, until ingested (the levers read them)
         self._weights: tuple[int, Any, FrozenRankedValue] | None = None
         self._window_start: float | None = None  # end of the previous collection: the iteration's training is in it
         self._busy_s = 0.0
+
+    @property
+    def chunk_size(self) -> int:
+        """Games per chunk: ``chunk_games``, at most ``n_parallel_games`` and the iteration's games."""
+        m = self.model
+        return min(m.chunk_games, m.n_parallel_games, m.episodes_per_iteration)
 
     # ------------------------------------------------------------------ planning and dispatch
     def _plan(self, iteration: int) -> None:
         """Draw the iteration's start states (the learner's env, in game order) and cut them into chunks."""
         m = self.model
-        n, b = m.episodes_per_iteration, min(m.n_parallel_games, m.episodes_per_iteration)
+        n, b = m.episodes_per_iteration, self.chunk_size
         starts = []
         for _ in range(n):
             self.sim.reset()
@@ -108,6 +117,7 @@ class DistributedSelfPlay:
         seqs = []
         for first in range(0, n, b):
             chunk = Chunk(self._seq, iteration, first, starts[first : first + b], [self._root, iteration, first])
+            self._starts[self._seq] = chunk.starts
             bisect.insort(self._pending, chunk, key=lambda c: c.seq)
             seqs.append(self._seq)
             self._seq += 1
@@ -176,10 +186,11 @@ class DistributedSelfPlay:
                 self._wait()
                 wait_s += time.perf_counter() - tw
             played = self._results.pop(seq)
+            starts = self._starts.pop(seq)
             self.played_by.append((iteration, played.worker))
             sims, search_s = sims + played.simulations, search_s + played.search_s
-            for game in played.games:
-                z, thr = m._rank_game(game)
+            for game, start in zip(played.games, starts):
+                z, thr = m._rank_game(game, start=start)
                 wins, finished = wins + (z > 0), finished + 1
                 thresholds.append(thr)
                 lags.append(iteration - played.version)
@@ -204,6 +215,7 @@ class DistributedSelfPlay:
             "time/learner_idle": wait_s / window,
             "time/worker_restarts": self.restarts,
         }
+        m._record_lever_stats()
         if m.async_selfplay:
             m._selfplay_stats["time/policy_lag"] = float(np.mean(lags)) if lags else 0.0
         self._window_start = now

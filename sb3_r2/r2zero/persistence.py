@@ -96,6 +96,7 @@ class R2ZeroPersistence:
             "ep_success_buffer",
         ]
         runtime = ["reward_buffer", "_search", "_sim", "_rng", "_pending_resume", "_collector", "_selfplay_stats"]
+        runtime += ["_aux_env", "_lever_stats"]  # the self-play levers' env copy and per-iteration statistics
         return [*super()._excluded_save_params(), *runtime, FORMAT_KEY, *stale]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

@@ -13,6 +13,7 @@ This module holds the self-play and training loop; inference (``predict``, ``sol
 
 from __future__ import annotations
 
+import copy
 import io
 import pathlib
 import sys
@@ -31,6 +32,7 @@ from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from torch.nn import functional as F
 
+from sb3_r2.common.expert_selfplay import expert_evaluator
 from sb3_r2.common.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
 from sb3_r2.common.mcts import BatchedMCTS, as_simulator
 from sb3_r2.common.random_state import torch_threads
@@ -42,6 +44,7 @@ from sb3_r2.r2zero.model_info import trained_on_from_env
 from sb3_r2.r2zero.persistence import R2ZeroPersistence
 from sb3_r2.r2zero.policies import SetPolicy
 from sb3_r2.r2zero.search_plumbing import R2ZeroSearchPlumbing
+from sb3_r2.r2zero.selfplay_levers import greedy_return, is_binpack, mirrored_moves
 from sb3_r2.r2zero.solving import R2ZeroSolving
 
 __all__ = ["GameReplay", "R2Zero"]
@@ -112,6 +115,24 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
     :param ray_address: with workers: ``None`` a local Ray (or the initialised one), ``"auto"``/``"ray://..."`` a cluster.
     :param async_selfplay: workers play the next iterations' games while the learner trains (timing-dependent).
     :param max_policy_lag: with ``async_selfplay``, the iterations a game's weights may lag the learner's.
+    :param chunk_games: with workers, the games of one chunk (one worker's lockstep batch; at most
+        ``n_parallel_games``): the chunks depend on it and not on ``n_workers``, so the games are the same with 1 or
+        N workers; the default 25 cuts the 50 games of an iteration into two chunks, one per core of a 2-core machine.
+    :param selfplay_rollout_mix: expert self-play (expert iteration, Anthony et al. 2017): ``lambda`` of AlphaGo's leaf
+        value ``(1 - lambda) v + lambda z`` in the self-play search, ``z`` the ranked return of one extreme-point greedy
+        roll-out (as :meth:`solve`'s ``rollout_mix``; bin packing only); the policy target stays the root visit
+        distribution and the value target the ranked outcome of the game played. ``0``: the network alone.
+    :param selfplay_incumbent: expert self-play: the self-play search tracks its incumbent (the best complete
+        packing it reached anywhere, or the best roll-out completion), and the ranked-reward buffer ``B`` holds that
+        return for each game instead of the played one: the threshold is computed on what the expert found, and the
+        played game is ranked against it (bin packing only). ``False``: ``B`` holds the played returns (the paper).
+    :param mirror_augment: add to ``D`` every game's states mirrored in x (3D: in x, in y, in both) inside their
+        extents, with the env's candidates of the mirrored packing, the visit distribution carried to the mirrored
+        moves and the game's ``z`` (:func:`~sb3_r2.r2zero.selfplay_levers.mirrored_moves`; bin packing only).
+    :param self_competition: rank each game against the return of the network's own greedy play of the same
+        instance (the R2 paper's sec. 6.1 proposal; Pirnay & Grimm, ICLR 2023), with the network frozen for the
+        iteration, instead of the buffer's percentile (ties: the buffer's coin; ``max_reward`` still ranks +1). The
+        buffer still records the played returns, and the search's terminal values still rank against its threshold.
     :param stats_window_size: episodes averaged in the ``rollout/`` logs.
     :param tensorboard_log: tensorboard log folder (``None``: none).
     :param policy_kwargs: extra arguments of the policy (``embed_dim``, ``n_layers``, ``head_dim``,
@@ -159,6 +180,11 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         ray_address: str | None = DEFAULTS.ray_address,
         async_selfplay: bool = DEFAULTS.async_selfplay,
         max_policy_lag: int = DEFAULTS.max_policy_lag,
+        chunk_games: int = DEFAULTS.chunk_games,
+        selfplay_rollout_mix: float = DEFAULTS.selfplay_rollout_mix,
+        selfplay_incumbent: bool = DEFAULTS.selfplay_incumbent,
+        mirror_augment: bool = DEFAULTS.mirror_augment,
+        self_competition: bool = DEFAULTS.self_competition,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -207,7 +233,16 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
             ray_address=ray_address,
             async_selfplay=async_selfplay,
             max_policy_lag=max_policy_lag,
+            chunk_games=chunk_games,
+            selfplay_rollout_mix=selfplay_rollout_mix,
+            selfplay_incumbent=selfplay_incumbent,
+            mirror_augment=mirror_augment,
+            self_competition=self_competition,
         )
+        if config.self_competition and config.percentile is None:
+            raise ValueError("self_competition ranks each game as +1 or -1: it needs a percentile (not Rank-Free)")
+        if config.selfplay_incumbent and config.n_workers > 0:
+            raise ValueError("selfplay_incumbent is in-process only (n_workers=0): workers do not return incumbents")
         for name, value in config.as_dict().items():
             if name != "learning_rate":  # BaseAlgorithm holds it (and its schedule)
                 setattr(self, name, value)
@@ -227,6 +262,8 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         self._sims_per_second = float("nan")
         self._selfplay_stats: dict[str, float] = {}
         self._collector: Any = None  # the Ray workers while learn() runs with n_workers > 0
+        self._aux_env: Any = None  # a copy of the env for the levers' replays, so the games' simulator is never moved
+        self._lever_stats: list[float] = []  # mirror_augment: the visit mass carried to the mirrors, per sample
         if _init_setup_model:
             self._setup_model()
 
@@ -339,13 +376,49 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
                 callback.on_training_end()
         return self
 
-    def _rank_game(self, game: GameRecord | Any) -> tuple[float, float]:
+    def _lever_env(self, sim: Any) -> Any:
+        """The copy of the simulator the self-play levers replay games in (bin packing only)."""
+        if self._aux_env is None:
+            if not is_binpack(sim):
+                raise ValueError(f"mirror_augment, self_competition, selfplay_incumbent need a bin-packing env, not {sim}")
+            self._aux_env = copy.deepcopy(sim)
+        return self._aux_env
+
+    def _rank_game(
+        self, game: GameRecord | Any, *, start: Any = None, expert_return: float | None = None
+    ) -> tuple[float, float]:
         """Rank a finished game (a :class:`GameRecord` or a worker's ``PlayedGame``) against the buffer (eq. 2), store
-        its moves in ``D`` and fill its ``info``'s episode keys; returns ``(z, threshold)``."""
-        z, thr = self.reward_buffer.add_and_rank(game.episode_return)
+        its moves in ``D`` and fill its ``info``'s episode keys; returns ``(z, threshold)``.
+
+        :param start: the game's start state (read by ``mirror_augment`` and ``self_competition``).
+        :param expert_return: with ``selfplay_incumbent``, the best return the game's search found, which ``B``
+            records instead of the played one.
+        """
+        ret = game.episode_return
+        buf = self.reward_buffer
+        if self.self_competition:
+            # the instance's own earlier result: the (frozen) network's greedy play of it
+            thr = greedy_return(self.policy, self._lever_env(self._sim), start)
+            buf.add(ret)
+            z = buf.rank(ret, threshold=thr)
+        elif expert_return is not None:
+            buf.add(max(ret, expert_return))
+            thr = buf.threshold()
+            z = buf.rank(ret, threshold=thr)
+        else:
+            z, thr = buf.add_and_rank(ret)
         key = self.policy.item_key
         items = game.extras.get(key) if key is not None else None
-        self.replay_buffer.add_game(game.observations, game.masks, game.policy_targets, z, items=items)
+        obs, masks, pis = game.observations, game.masks, game.policy_targets
+        if self.mirror_augment:
+            moves = game.moves if isinstance(game, GameRecord) else game.actions
+            m_obs, m_masks, m_pis, m_items, carried = mirrored_moves(
+                self._lever_env(self._sim), start, moves, pis, item_key=key
+            )
+            obs, masks, pis = [*obs, *m_obs], [*masks, *m_masks], [*pis, *m_pis]
+            items = None if items is None else [*items, *m_items]
+            self._lever_stats.append(carried)
+        self.replay_buffer.add_game(obs, masks, pis, z, items=items)
         info = game.info
         info["episode"] = {"r": game.episode_return, "l": game.length, "t": round(time.time() - self.start_time / 1e9, 6)}
         info["ranked_reward"], info["rank_threshold"] = z, thr
@@ -376,19 +449,33 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         if self._search is None or self._search.n_trees != b:
             self._search = self._make_search(sim, b)
         search = self._search
+        # expert self-play: a new roll-out each iteration (it keeps the best completion of every instance it saw)
+        search.evaluate, rollout = expert_evaluator(
+            self._network_evaluator(), sim, search.terminal_value, self.selfplay_rollout_mix
+        )
+        search.track_incumbent = self.selfplay_incumbent
+        if self.selfplay_incumbent:
+            self._lever_env(sim)  # bin packing only: refused before the first game
         wins, finished = 0, 0
         thresholds: list[float] = []
+        starts: list[Any] = []
         sims_before, search_before = search.stats["simulations"], search.stats["search_s"]
 
         def start() -> Any:
             sim.reset()
-            return sim.get_state()
+            starts.append(sim.get_state())
+            return starts[-1]
 
         def on_game(game: GameRecord) -> None:
             # ranked now, not after the iteration: the threshold it moves is the one the games in flight are searched
             # against (their terminal values), as in the paper's sequential self-play
             nonlocal wins, finished
-            z, thr = self._rank_game(game)
+            expert = None
+            if self.selfplay_incumbent:
+                found = [game.episode_return] if game.incumbent is None else [game.episode_return, game.incumbent[0]]
+                best = None if rollout is None else rollout.best_for(starts[game.game].inst)
+                expert = max(found + ([] if best is None else [best[0]]))
+            z, thr = self._rank_game(game, start=starts[game.game], expert_return=expert)
             wins += z > 0
             finished += 1
             thresholds.append(thr)
@@ -419,9 +506,15 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         self._last_win_rate = wins / max(finished, 1)
         self._last_threshold = thresholds[-1] if thresholds else float("nan")
         self._selfplay_stats = {"time/games_per_second": finished / max(time.perf_counter() - t0, 1e-9)}
+        self._record_lever_stats()
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
+
+    def _record_lever_stats(self) -> None:
+        if self._lever_stats:
+            self._selfplay_stats["r2/mirror_carried"] = float(np.nanmean(self._lever_stats))
+            self._lever_stats = []
 
     def train(self) -> None:
         """``gradient_steps`` Adam steps on uniform mini-batches of ``D`` (Algorithm 1, last loop)."""

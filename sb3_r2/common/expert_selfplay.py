@@ -1,0 +1,25 @@
+"""The leaf evaluator of expert self-play (expert iteration, Anthony et al. 2017): the self-play search mixes
+extreme-point greedy roll-outs into its leaf values, AlphaGo's ``(1 - lambda) v + lambda z`` (Silver et al. 2016), as
+``R2Zero.solve(rollout_mix=...)`` does. The one place self-play (in-process and on Ray workers) builds it from
+:mod:`sb3_r2.common.leaf_mixing`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sb3_r2.common.leaf_mixing import make_rollout, mixed_evaluator
+
+__all__ = ["expert_evaluator"]
+
+
+def expert_evaluator(evaluate: Any, simulator: Any, terminal_value: Any, mix: float) -> tuple[Any, Any]:
+    """``evaluate`` with one ``"ep"`` roll-out per leaf mixed in with weight ``mix``, the roll-out's final return
+    valued by ``terminal_value`` (R2: ranked against the current threshold).
+
+    :return: ``(evaluator, rollout)``; ``(evaluate, None)`` when ``mix`` is 0 (no roll-outs at all).
+    """
+    if mix == 0:
+        return evaluate, None
+    rollout = make_rollout("ep", simulator)
+    return mixed_evaluator(evaluate, rollout, terminal_value, mix), rollout
