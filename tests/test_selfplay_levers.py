@@ -228,6 +228,7 @@ def test_levers_refuse_an_env_without_bin_packing_states():
     [
         {"selfplay_rollout_mix": 0.5, "selfplay_incumbent": True},
         {"mirror_augment": True, "self_competition": True, "chunk_games": 7},
+        {"reanalyse_fraction": 0.25, "reanalyse_simulations": 3},
     ],
 )
 def test_lever_settings_are_saved_and_loaded(tmp_path, levers):
@@ -248,3 +249,52 @@ def test_defaults_leave_the_levers_off():
         False,
     )
     assert model.chunk_games == 25
+
+
+def test_reanalysed_targets_come_from_the_current_network():
+    model = tiny(3, reanalyse_fraction=0.5, gradient_steps=0)
+    model.learn(4 * 5)
+    samples = model.replay_buffer.flat()
+    states = model._flat_states(len(samples))
+    assert len(states) == len(samples) == 20 and all(s is not None for s in states)
+    # each stored state is the one its sample was recorded from
+    env = model._lever_env(model._sim)
+    for (feats, mask, *_), state in zip(samples, states):
+        env.set_state(state)
+        np.testing.assert_array_equal(env.observe()["actions"][: len(mask)], feats)
+    picked = [states[k] for k in (0, 7, 13)]
+    masks = [samples[k][1] for k in (0, 7, 13)]
+    before = model._reanalyse(picked, masks)
+    with th.no_grad():  # another network: other targets, equal to a fresh search's with that network
+        for p in model.policy.parameters():
+            p.add_(0.3 * th.randn_like(p))
+    after = model._reanalyse(picked, masks)
+    search = model._make_search(env, 3)
+    search.set_roots([0, 1, 2], picked, None)
+    out = search.search([0, 1, 2], model.reanalyse_simulations)
+    for k in range(3):
+        np.testing.assert_allclose(after[k], out.policy_target[k, : len(masks[k])].astype(np.float32))
+        assert after[k].sum() == pytest.approx(1.0, abs=1e-5)
+    assert any(not np.allclose(b, a) for b, a in zip(before, after))
+
+
+def test_reanalyse_replaces_the_sampled_targets_in_training(monkeypatch):
+    model = tiny(3, reanalyse_fraction=0.25, gradient_steps=3, batch_size=8)
+    calls = []
+    real = model._reanalyse
+
+    def spy(states, masks):
+        calls.append(len(states))
+        return real(states, masks)
+
+    monkeypatch.setattr(model, "_reanalyse", spy)
+    model.learn(4 * 5)
+    assert calls == [2, 2, 2]  # round(0.25 * 8) samples of each of the 3 steps
+
+
+def test_reanalyse_leaves_loaded_games_alone(tmp_path):
+    model = tiny(3, reanalyse_fraction=1.0, gradient_steps=0)
+    model.learn(4 * 5)
+    model.save_replay_buffer(tmp_path / "d.npz")
+    model.load_replay_buffer(tmp_path / "d.npz")
+    assert model._flat_states(len(model.replay_buffer)) == [None] * 20

@@ -173,6 +173,12 @@ class R2ZeroConfig:
         "rank each game against the network's greedy play of the same instance, not the buffer's percentile",
         action="store_true",
     )
+    reanalyse_fraction: float = _setting(
+        0.0, _fraction, "share of each mini-batch whose policy targets a new search recomputes, 0 = off", type="float"
+    )
+    reanalyse_simulations: int = _setting(
+        8, _at_least(1), "simulations of the reanalyse search (default: 8)", type="positive_int", metavar="N"
+    )
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

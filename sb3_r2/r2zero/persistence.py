@@ -96,7 +96,7 @@ class R2ZeroPersistence:
             "ep_success_buffer",
         ]
         runtime = ["reward_buffer", "_search", "_sim", "_rng", "_pending_resume", "_collector", "_selfplay_stats"]
-        runtime += ["_aux_env", "_lever_stats"]  # the self-play levers' env copy and per-iteration statistics
+        runtime += ["_aux_env", "_lever_stats", "_replay_states"]  # the self-play levers' env copy, statistics, states
         return [*super()._excluded_save_params(), *runtime, FORMAT_KEY, *stale]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
@@ -349,6 +349,7 @@ class R2ZeroPersistence:
         else:
             buf = GameReplay.load(path)
         self.replay_buffer = buf
+        self._replay_states.clear()  # reanalyse: the loaded games have no states
 
     def _get_resume_state(self) -> dict[str, Any]:
         """The random states a resumed run needs, as plain JSON (a safe loader reads them without pickle)."""

@@ -18,6 +18,7 @@ import io
 import pathlib
 import sys
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, TypeVar
 
@@ -133,6 +134,12 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         instance (the R2 paper's sec. 6.1 proposal; Pirnay & Grimm, ICLR 2023), with the network frozen for the
         iteration, instead of the buffer's percentile (ties: the buffer's coin; ``max_reward`` still ranks +1). The
         buffer still records the played returns, and the search's terminal values still rank against its threshold.
+    :param reanalyse_fraction: MuZero Reanalyse (Schrittwieser et al. 2021): this share of every mini-batch (its first
+        ``round(fraction * batch_size)`` samples) gets its policy target recomputed before the step, by a search of
+        ``reanalyse_simulations`` simulations from the sample's state guided by the current network (no noise); the
+        value target stays the game's ``z``. Only states of games played in this process are reanalysed (``D``'s
+        file holds no states): mirrored samples and games loaded with :meth:`load_replay_buffer` keep their targets.
+    :param reanalyse_simulations: simulations per reanalysed state.
     :param stats_window_size: episodes averaged in the ``rollout/`` logs.
     :param tensorboard_log: tensorboard log folder (``None``: none).
     :param policy_kwargs: extra arguments of the policy (``embed_dim``, ``n_layers``, ``head_dim``,
@@ -185,6 +192,8 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         selfplay_incumbent: bool = DEFAULTS.selfplay_incumbent,
         mirror_augment: bool = DEFAULTS.mirror_augment,
         self_competition: bool = DEFAULTS.self_competition,
+        reanalyse_fraction: float = DEFAULTS.reanalyse_fraction,
+        reanalyse_simulations: int = DEFAULTS.reanalyse_simulations,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -238,6 +247,8 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
             selfplay_incumbent=selfplay_incumbent,
             mirror_augment=mirror_augment,
             self_competition=self_competition,
+            reanalyse_fraction=reanalyse_fraction,
+            reanalyse_simulations=reanalyse_simulations,
         )
         if config.self_competition and config.percentile is None:
             raise ValueError("self_competition ranks each game as +1 or -1: it needs a percentile (not Rank-Free)")
@@ -280,6 +291,8 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         if self._reward_buffer_state is not None:
             self.reward_buffer.set_state(self._reward_buffer_state)
         self.replay_buffer = GameReplay(self.replay_games)
+        # reanalyse: the states of each game of D played in this process, one per sample (None: no state), newest last
+        self._replay_states: deque[list[Any]] = deque(maxlen=self.replay_games)
         self._rng = np.random.default_rng(self.seed)
         self._search: BatchedMCTS | None = None
         self._sim: Any = None
@@ -380,7 +393,8 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         """The copy of the simulator the self-play levers replay games in (bin packing only)."""
         if self._aux_env is None:
             if not is_binpack(sim):
-                raise ValueError(f"mirror_augment, self_competition, selfplay_incumbent need a bin-packing env, not {sim}")
+                levers = "mirror_augment, selfplay_incumbent, self_competition and reanalyse"
+                raise ValueError(f"{levers} need a bin-packing env, not {type(sim).__name__}")
             self._aux_env = copy.deepcopy(sim)
         return self._aux_env
 
@@ -419,6 +433,8 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
             items = None if items is None else [*items, *m_items]
             self._lever_stats.append(carried)
         self.replay_buffer.add_game(obs, masks, pis, z, items=items)
+        if self.reanalyse_fraction > 0:
+            self._replay_states.append(self._game_states(start, game) + [None] * (len(obs) - len(game.observations)))
         info = game.info
         info["episode"] = {"r": game.episode_return, "l": game.length, "t": round(time.time() - self.start_time / 1e9, 6)}
         info["ranked_reward"], info["rank_threshold"] = z, thr
@@ -511,6 +527,31 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         callback.on_rollout_end()
         return True
 
+    def _game_states(self, start: Any, game: Any) -> list[Any]:
+        """The state before every move of a finished game, replayed from its start in the levers' env."""
+        env = self._lever_env(self._sim)
+        env.set_state(start)
+        states = []
+        for action in game.moves if isinstance(game, GameRecord) else game.actions:
+            states.append(env.get_state())
+            env.step(int(action))
+        return states
+
+    def _flat_states(self, n_samples: int) -> list[Any]:
+        """One state (or ``None``) per sample of ``D.flat()``: the replay's newest games are the ones recorded here."""
+        flat = [s for game in self._replay_states for s in game]
+        return [None] * (n_samples - len(flat)) + flat[max(len(flat) - n_samples, 0) :]
+
+    def _reanalyse(self, states: list[Any], masks: list[np.ndarray]) -> list[np.ndarray]:
+        """Policy targets of ``states`` from a search of ``reanalyse_simulations`` guided by the current network.
+
+        :param masks: each state's stored (trimmed) mask: the new target is cut to its length.
+        """
+        search = self._make_search(self._lever_env(self._sim), len(states))
+        search.set_roots(list(range(len(states))), states, None)
+        out = search.search(list(range(len(states))), self.reanalyse_simulations, add_noise=False)
+        return [out.policy_target[i, : len(mk)].astype(np.float32) for i, mk in enumerate(masks)]
+
     def _record_lever_stats(self) -> None:
         if self._lever_stats:
             self._selfplay_stats["r2/mirror_carried"] = float(np.nanmean(self._lever_stats))
@@ -525,11 +566,19 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
             self.policy.set_training_mode(False)
             return
         pol, val, ent = [], [], []
+        n_re = round(self.reanalyse_fraction * self.batch_size)
+        states = self._flat_states(len(samples)) if n_re else []
         for _ in range(self.gradient_steps):
             idx = self._rng.integers(len(samples), size=self.batch_size)
-            actions, mask, pi, z, *items = (
-                th.as_tensor(x, device=self.device) for x in GameReplay.collate([samples[j] for j in idx])
-            )
+            batch = [samples[j] for j in idx]
+            redo = [k for k in range(n_re) if states[idx[k]] is not None]
+            if redo:
+                self.policy.set_training_mode(False)
+                new = self._reanalyse([states[idx[k]] for k in redo], [batch[k][1] for k in redo])
+                for k, pi_new in zip(redo, new):
+                    batch[k] = (batch[k][0], batch[k][1], pi_new, *batch[k][3:])
+                self.policy.set_training_mode(True)
+            actions, mask, pi, z, *items = (th.as_tensor(x, device=self.device) for x in GameReplay.collate(batch))
             logits, value = self.policy.forward_candidates(actions, mask, items[0] if items else None)
             logp = th.log_softmax(logits, dim=-1)
             policy_loss = -th.where(mask, pi * logp, th.zeros_like(logp)).sum(dim=-1).mean()
