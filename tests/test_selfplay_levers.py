@@ -118,34 +118,36 @@ def test_carried_visits_go_to_the_mirror_image_of_each_move(dim, seed, moves):
             np.testing.assert_array_equal(mirrored_after.pos[after.placed], by_hand(after, axes)[after.placed])
 
 
-def test_mirrored_moves_renormalise_and_skip_the_empty_start():
+def test_mirrored_moves_skip_the_empty_start_and_carry_only_where_most_visits_carry():
     env, _ = played_state(3, 3, [])
     start = env.get_state()
-    env2 = BinPackEnv(dim=3, n_items=8, side=10, max_candidates=100_000)
-    env2.set_state(start)
     moves, pis = [], []
     for _ in range(8):
-        m = len(env2.get_state().cand_row)
-        pi = np.full(m, 1.0 / m, np.float32)
+        m = len(env.get_state().cand_row)
         moves.append(0)
-        pis.append(pi)
-        env2.step(0)
-    feats, masks, targets, items, carried = mirrored_moves(env2, start, moves, pis, item_key="item_features")
+        pis.append(np.full(m, 1.0 / m, np.float32))
+        env.step(0)
+    mirrors, carried = mirrored_moves(env, start, moves, pis, item_key="item_features")
     assert 0 <= carried <= 1
-    assert len(feats) == len(masks) == len(targets) == len(items) <= 3 * 7
-    for f, mk, p in zip(feats, masks, targets):
-        assert f.shape[0] == mk.shape[0] == p.shape[0] and mk.all()
-        assert p.sum() == pytest.approx(1.0, abs=1e-6)
+    n = len(mirrors["states"])
+    assert n == 3 * 7 and all(len(mirrors[k]) == n for k in ("actions", "masks", "pis", "items"))
+    for state, f, mk, p in zip(mirrors["states"], mirrors["actions"], mirrors["masks"], mirrors["pis"]):
+        env.set_state(state)
+        assert f.shape[0] == mk.shape[0] == len(state.cand_row) and mk.all()
+        np.testing.assert_array_equal(env.observe()["actions"][: len(mk)], f)
+        assert p is None or (p.shape == mk.shape and p.sum() == pytest.approx(1.0, abs=1e-6))
 
 
 def test_mirror_augment_adds_mirrored_samples_with_the_games_z():
     plain, mirrored = tiny(3, gradient_steps=0), tiny(3, gradient_steps=0, mirror_augment=True)
     plain.learn(4 * 5)
     mirrored.learn(4 * 5)
-    assert len(mirrored.replay_buffer) > len(plain.replay_buffer) == 20
+    # per game of 5 moves: 3 mirrors of each of the 4 states after the first move
+    assert len(mirrored.replay_buffer) == 20 + 4 * 12 and len(plain.replay_buffer) == 20
     # the same games (mirroring draws nothing): the same z per game, more samples per game
     assert [g[3] for g in plain.replay_buffer.games] == [g[3] for g in mirrored.replay_buffer.games]
-    assert all(len(m[0]) >= len(p[0]) for p, m in zip(plain.replay_buffer.games, mirrored.replay_buffer.games))
+    for sample in mirrored.replay_buffer.flat():
+        assert sample[2].shape == sample[1].shape and sample[2].sum() == pytest.approx(1.0, abs=1e-5)
 
 
 @pytest.mark.parametrize("mix", [0.25, 1.0])

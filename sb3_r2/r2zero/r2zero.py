@@ -128,8 +128,11 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         return for each game instead of the played one: the threshold is computed on what the expert found, and the
         played game is ranked against it (bin packing only). ``False``: ``B`` holds the played returns (the paper).
     :param mirror_augment: add to ``D`` every game's states mirrored in x (3D: in x, in y, in both) inside their
-        extents, with the env's candidates of the mirrored packing, the visit distribution carried to the mirrored
-        moves and the game's ``z`` (:func:`~sb3_r2.r2zero.selfplay_levers.mirrored_moves`; bin packing only).
+        extents, with the env's candidates of the mirrored packing and the game's ``z``
+        (:func:`~sb3_r2.r2zero.selfplay_levers.mirrored_moves`; bin packing only). The policy target is the visit
+        distribution carried to the mirrored moves where at least half of it carries (the env's candidates are tight
+        towards the origin, so most moves have no image among the mirrored state's), else a search of
+        ``reanalyse_simulations`` from the mirrored state guided by the network of the moment.
     :param self_competition: rank each game against the return of the network's own greedy play of the same
         instance (the R2 paper's sec. 6.1 proposal; Pirnay & Grimm, ICLR 2023), with the network frozen for the
         iteration, instead of the buffer's percentile (ties: the buffer's coin; ``max_reward`` still ranks +1). The
@@ -424,17 +427,23 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         key = self.policy.item_key
         items = game.extras.get(key) if key is not None else None
         obs, masks, pis = game.observations, game.masks, game.policy_targets
+        mirrored_states: list[Any] = []
         if self.mirror_augment:
             moves = game.moves if isinstance(game, GameRecord) else game.actions
-            m_obs, m_masks, m_pis, m_items, carried = mirrored_moves(
-                self._lever_env(self._sim), start, moves, pis, item_key=key
-            )
-            obs, masks, pis = [*obs, *m_obs], [*masks, *m_masks], [*pis, *m_pis]
-            items = None if items is None else [*items, *m_items]
+            mirrors, carried = mirrored_moves(self._lever_env(self._sim), start, moves, pis, item_key=key)
+            m_pis = mirrors["pis"]
+            searched = [k for k, pi in enumerate(m_pis) if pi is None]
+            if searched:  # no exact image of the visits: a search of the mirrored state with the current network
+                found = self._reanalyse([mirrors["states"][k] for k in searched], [mirrors["masks"][k] for k in searched])
+                for k, pi in zip(searched, found):
+                    m_pis[k] = pi
+            obs, masks, pis = [*obs, *mirrors["actions"]], [*masks, *mirrors["masks"]], [*pis, *m_pis]
+            items = None if items is None else [*items, *mirrors["items"]]
+            mirrored_states = mirrors["states"]
             self._lever_stats.append(carried)
         self.replay_buffer.add_game(obs, masks, pis, z, items=items)
         if self.reanalyse_fraction > 0:
-            self._replay_states.append(self._game_states(start, game) + [None] * (len(obs) - len(game.observations)))
+            self._replay_states.append(self._game_states(start, game) + mirrored_states)
         info = game.info
         info["episode"] = {"r": game.episode_return, "l": game.length, "t": round(time.time() - self.start_time / 1e9, 6)}
         info["ranked_reward"], info["rank_threshold"] = z, thr

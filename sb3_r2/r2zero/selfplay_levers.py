@@ -4,8 +4,8 @@
   2016): the self-play search mixes extreme-point greedy roll-outs into its leaf values, as ``solve`` does
   (:func:`sb3_r2.common.expert_selfplay.expert_evaluator`);
 * **mirror augmentation**: a packing mirrored in x (3D: in x, in y and in both) inside its current extents is a
-  packing of the same items with the same cost; :func:`mirrored_moves` adds each recorded state's mirrors, their
-  candidates computed by the env, with the visit distribution carried to the mirrored moves;
+  packing of the same items with the same cost; :func:`mirrored_moves` gives each recorded state's mirrors, their
+  candidates computed by the env, with the visit distribution carried to the mirrored moves where it carries;
 * **self-competition** (the R2 paper's sec. 6.1 proposal; Pirnay & Grimm, "Policy-based self-competition for
   planning problems", ICLR 2023): :func:`greedy_return` is the return of the network's greedy play of the same
   instance, the earlier result a game is ranked against.
@@ -66,11 +66,12 @@ def _carry_policy(state: Any, mirrored: Any, pi: np.ndarray, axes: tuple[int, ..
 
 def mirrored_moves(
     env: Any, start: Any, moves: list[int], pis: list[np.ndarray], *, item_key: str | None = None
-) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray], list[np.ndarray] | None, float]:
+) -> tuple[dict[str, list[Any]], float]:
     """The mirrored samples of one game: for every state before a move (the first, empty, one excepted) and every
-    mirror of :data:`MIRRORS`, the mirrored state's trimmed candidate features and mask, and the game's policy target
-    carried to its candidates (renormalised; a mirror to which less than :data:`MIN_CARRIED` of the visit mass
-    carries is skipped).
+    mirror of :data:`MIRRORS`, the mirrored state, its trimmed candidate features and mask, and the game's policy
+    target carried to its candidates (renormalised) when at least :data:`MIN_CARRIED` of the visit mass carries,
+    else ``None``: the env's candidate rule keeps placements tight towards the origin, so few moves have an image
+    among the mirrored state's candidates, and R2Zero then gives that sample a target from a search of its own.
 
     The value target stays the game's: the mirrored packing so far has the same cost, and every completion of the
     original that stays inside the current extents mirrors to one of the mirrored state (those that extend the
@@ -81,16 +82,13 @@ def mirrored_moves(
     :param moves: the actions played.
     :param pis: the policy target of every move (trimmed, over the state's candidates).
     :param item_key: also return the observation's item features (``"item_features"``) per sample.
-    :return: ``(actions, masks, pis, items or None, carried)``, ``carried`` the mean visit mass carried per mirror
-        (kept or not).
+    :return: ``({"states", "actions", "masks", "pis", "items"}, carried)``: per sample lists (``"items"`` ``None``
+        without ``item_key``), and ``carried`` the mean visit mass carried per mirror.
     :raises TypeError: not a bin-packing env.
     """
     if not is_binpack(env):
         raise TypeError(f"mirror augmentation needs a bin-packing env, got {type(env).__name__}")
-    feats: list[np.ndarray] = []
-    masks: list[np.ndarray] = []
-    targets: list[np.ndarray] = []
-    items: list[np.ndarray] | None = [] if item_key is not None else None
+    out: dict[str, Any] = {"states": [], "actions": [], "masks": [], "pis": [], "items": [] if item_key else None}
     carried: list[float] = []
     env.set_state(start)
     for t, action in enumerate(moves):
@@ -101,21 +99,22 @@ def mirrored_moves(
                 pi = _carry_policy(state, mirrored, np.asarray(pis[t], np.float64), axes)
                 mass = float(pi.sum())
                 carried.append(mass)
-                if mass < MIN_CARRIED or mass <= 0:
-                    continue
                 env.set_state(mirrored)
                 obs = env.observe()
                 m = trim(obs["action_mask"])
-                feats.append(obs["actions"][:m].copy())
-                masks.append(obs["action_mask"][:m].copy())
-                target = np.zeros(m, np.float32)
-                target[: len(pi)] = pi / mass
-                targets.append(target)
-                if items is not None:
-                    items.append(obs[item_key].copy())
+                out["states"].append(mirrored)
+                out["actions"].append(obs["actions"][:m].copy())
+                out["masks"].append(obs["action_mask"][:m].copy())
+                target = None
+                if mass >= MIN_CARRIED:
+                    target = np.zeros(m, np.float32)
+                    target[: len(pi)] = pi / mass
+                out["pis"].append(target)
+                if item_key:
+                    out["items"].append(obs[item_key].copy())
                 env.set_state(state)
         env.step(int(action))
-    return feats, masks, targets, items, float(np.mean(carried)) if carried else float("nan")
+    return out, float(np.mean(carried)) if carried else float("nan")
 
 
 def greedy_return(policy: Any, env: Any, start: Any) -> float:
