@@ -214,6 +214,32 @@ def report(args: argparse.Namespace) -> int:
     return 0
 
 
+def games_per_second(args: argparse.Namespace) -> int:
+    """Self-play games per second (wall) and per learner CPU second with 1 and 2 Ray workers, the baseline recipe and
+    the default ``chunk_games`` (two chunks of 25 games per iteration), ``--gps-iterations`` iterations each."""
+    import gymnasium as gym
+    import ray
+
+    import sb3_r2  # noqa: F401  (registers the envs)
+    from sb3_r2.r2zero import R2Zero
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    rows = []
+    for workers in (1, 2):
+        env = gym.make(f"sb3_r2:BinPack{args.dim}D-v0", n_items=args.n_items, side=args.side)
+        model = R2Zero("SetPolicy", env, seed=0, device="cpu", n_workers=workers, **BASELINE)
+        model.learn(args.n_items * 50)  # the first iteration starts the workers and compiles: not timed
+        w0, c0, g0 = time.perf_counter(), time.process_time(), model._episode_num
+        model.learn(args.gps_iterations * args.n_items * 50, reset_num_timesteps=False)
+        wall, games = time.perf_counter() - w0, model._episode_num - g0
+        rows.append({"workers": workers, "games": games, "wall_s": round(wall, 1), "games_per_s": round(games / wall, 2)})
+        rows[-1]["learner_cpu_s"] = round(time.process_time() - c0, 1)
+        print(rows[-1], flush=True)
+    ray.shutdown()
+    print(markdown_table(list(rows[0]), [list(r.values()) for r in rows]))
+    return 0
+
+
 def one_run(args: argparse.Namespace, arm: str, seed: int) -> int:
     folder = args.out_dir / f"{arm}-seed{seed}"
     record = train_run(folder, run_settings(args, arm, seed))
@@ -240,10 +266,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jobs", type=int, default=1, help="runs at once, each its own process (default: 1)")
     p.add_argument("--results-dir", type=Path, default=Path(__file__).resolve().parent.parent / "docs" / "results")
     p.add_argument("--report", action="store_true", help="only write the table of the finished runs")
+    p.add_argument("--games-per-second", action="store_true", help="only measure self-play games/s with 1 and 2 workers")
+    p.add_argument("--gps-iterations", type=int, default=2, help="timed iterations per worker count (default: 2)")
     args = p.parse_args(argv)
     if args.budget_min <= 0 or args.snapshot_min <= 0 or args.val_count < 1 or args.jobs < 1:
         print("levers.py: --budget-min, --snapshot-min, --val-count and --jobs must be positive", file=sys.stderr)
         return 2
+    if args.games_per_second:
+        return games_per_second(args)
     if args.arm is not None:
         return one_run(args, args.arm, args.seed)
     if not args.report:
