@@ -174,7 +174,7 @@ class R2ZeroConfig:
         action="store_true",
     )
     reanalyse_fraction: float = _setting(
-        0.0, _fraction, "share of each mini-batch whose policy targets a new search recomputes, 0 = off", type="float"
+        0.0, _fraction, "share of each mini-batch given policy targets of a new search, 0 = off (default: 0)", type="float"
     )
     reanalyse_simulations: int = _setting(
         8, _at_least(1), "simulations of the reanalyse search (default: 8)", type="positive_int", metavar="N"
