@@ -141,7 +141,7 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         ``round(fraction * batch_size)`` samples) gets its policy target recomputed before the step, by a search of
         ``reanalyse_simulations`` simulations from the sample's state guided by the current network (no noise); the
         value target stays the game's ``z``. Only states of games played in this process are reanalysed (``D``'s
-        file holds no states): mirrored samples and games loaded with :meth:`load_replay_buffer` keep their targets.
+        file holds no states): games loaded with :meth:`load_replay_buffer` keep their targets.
     :param reanalyse_simulations: simulations per reanalysed state.
     :param stats_window_size: episodes averaged in the ``rollout/`` logs.
     :param tensorboard_log: tensorboard log folder (``None``: none).
