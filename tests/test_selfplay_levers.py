@@ -300,3 +300,16 @@ def test_reanalyse_leaves_loaded_games_alone(tmp_path):
     model.save_replay_buffer(tmp_path / "d.npz")
     model.load_replay_buffer(tmp_path / "d.npz")
     assert model._flat_states(len(model.replay_buffer)) == [None] * 20
+
+
+LEVERS = ("chunk_games", "selfplay_rollout_mix", "selfplay_incumbent", "mirror_augment", "self_competition")
+
+
+def test_model_files_from_before_the_levers_load_with_them_off(tmp_path):
+    model = tiny(3)
+    for name in (*LEVERS, "reanalyse_fraction", "reanalyse_simulations"):
+        delattr(model, name)  # as a file written before these settings existed
+    model.save(tmp_path / "old.zip")
+    loaded = R2Zero.load(tmp_path / "old.zip", device="cpu")
+    assert [getattr(loaded, name) for name in LEVERS] == [25, 0.0, False, False, False]
+    assert (loaded.reanalyse_fraction, loaded.reanalyse_simulations) == (0.0, 8)
