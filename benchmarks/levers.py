@@ -164,7 +164,7 @@ def at_budget(record: dict[str, Any], ev: dict[str, Any], cpu_min: float) -> flo
 def report(args: argparse.Namespace) -> int:
     marks = [m for m in args.report_at if m <= args.budget_min]
     rows, body = [], []
-    base: dict[float, float] = {}
+    base: dict[int, dict[Any, float | None]] = {}  # per seed: the baseline's r2-net at each mark
     for arm in args.arms:
         for seed in args.seeds:
             folder = args.out_dir / f"{arm}-seed{seed}"
@@ -175,7 +175,7 @@ def report(args: argparse.Namespace) -> int:
             values = {m: at_budget(record, ev, m) for m in marks}
             final = ev["r2_net"].get("final.zip")
             if arm == "baseline":
-                base = {**values, "final": final}
+                base[seed] = {**values, "final": final}
             row = {
                 "arm": arm,
                 "seed": seed,
@@ -196,7 +196,7 @@ def report(args: argparse.Namespace) -> int:
         cells = [row[f"r2_net_{m:g}min"] for m in marks] + [row["r2_net_final"]]
         shown = []
         for m, c in zip([*marks, "final"], cells):
-            ref = base.get(m)
+            ref = base.get(row["seed"], {}).get(m)
             delta = "" if c is None or ref is None or row["arm"] == "baseline" else f" ({c - ref:+.3f})"
             shown.append("n/a" if c is None else f"{c:.4f}{delta}")
         body.append([row["arm"], row["levers"], row["seed"], row["games"], row["games_per_cpu_min"], *shown])
@@ -207,7 +207,7 @@ def report(args: argparse.Namespace) -> int:
     text = (
         f"{args.dim}D-{args.n_items} side {args.side} from scratch, {args.budget_min:g} CPU minutes per run, baseline "
         f"PUCT-32; validation set: {args.val_count} instances, seed {args.val_seed}; r2-net = the network alone, "
-        "greedy (in brackets: minus the baseline's at the same CPU)\n\n" + markdown_table(header, body)
+        "greedy (in brackets: minus the baseline's of the same seed at the same CPU)\n\n" + markdown_table(header, body)
     )
     write_text(args.results_dir / "levers.md", text)
     print(text)

@@ -36,8 +36,8 @@ def _args(out: Path):
     return argparse.Namespace(dim=2, n_items=3, side=4, budget_min=0.02, snapshot_min=0.01, out_dir=out)
 
 
-def _fake_run(out: Path, arm: str, values: dict[str, float], cpu: list[float]) -> None:
-    folder = out / f"{arm}-seed0"
+def _fake_run(out: Path, arm: str, values: dict[str, float], cpu: list[float], seed: int = 0) -> None:
+    folder = out / f"{arm}-seed{seed}"
     folder.mkdir(parents=True)
     snaps = [{"iteration": k, "cpu_s": c, "games": 50 * k, "path": p} for k, (p, c) in enumerate(zip(values, cpu))]
     record = {"done": True, "levers": levers.ARMS[arm], "iterations": 3, "games": 150, "spent_s": 120.0, "wall_s": 300.0}
@@ -45,14 +45,18 @@ def _fake_run(out: Path, arm: str, values: dict[str, float], cpu: list[float]) -
     (folder / "eval.json").write_text(json.dumps({"settings": {}, "r2_net": values}))
 
 
-def test_report_compares_each_arm_with_the_baseline_at_the_same_cpu(tmp_path):
+def test_report_compares_each_arm_with_the_baseline_of_its_seed_at_the_same_cpu(tmp_path):
     out, res = tmp_path / "runs", tmp_path / "res"
     _fake_run(out, "baseline", {"a.zip": 0.5, "b.zip": 0.6, "final.zip": 0.7}, [0, 60, 120])
     _fake_run(out, "expert", {"a.zip": 0.5, "b.zip": 0.65, "final.zip": 0.68}, [0, 60, 120])
-    argv = ["--out-dir", str(out), "--report", "--arms", "baseline", "expert", "--budget-min", "2", "--report-at", "1", "2"]
+    _fake_run(out, "baseline", {"a.zip": 0.4, "b.zip": 0.45, "final.zip": 0.5}, [0, 60, 120], seed=1)
+    _fake_run(out, "expert", {"a.zip": 0.4, "b.zip": 0.55, "final.zip": 0.51}, [0, 60, 120], seed=1)
+    argv = ["--out-dir", str(out), "--report", "--arms", "baseline", "expert", "--seeds", "0", "1", "--budget-min", "2"]
+    argv += ["--report-at", "1", "2"]
     assert levers.main([*argv, "--results-dir", str(res)]) == 0
     text = (res / "levers.md").read_text()
     assert "| expert | " in text and "0.6500 (+0.050)" in text and "0.6800 (-0.020)" in text
+    assert "0.5500 (+0.100)" in text and "0.5100 (+0.010)" in text  # seed 1 against seed 1's baseline
     assert "| 75.0 |" in text  # 150 games in 2 CPU minutes
 
 
