@@ -40,6 +40,7 @@ from search_inference import make_instances, markdown_table, write_csv, write_te
 ARMS: dict[str, dict[str, Any]] = {
     "baseline": {},
     "expert": {"selfplay_rollout_mix": 0.5},
+    "expert-0.25": {"selfplay_rollout_mix": 0.25},
     "expert-incumbent": {"selfplay_rollout_mix": 0.5, "selfplay_incumbent": True},
     "mirror": {"mirror_augment": True},
     "replay-4x": {"gradient_steps": 200},
