@@ -37,6 +37,7 @@ from sb3_r2.experiments.train_env import (
     add_tsp_arguments,
     calibrate_tsp_threshold,
     make_train_env,
+    selfplay_rollout_for,
     settings_from_record,
     spent_from_record,
 )
@@ -437,6 +438,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             device=args.device,
         )
+    model.selfplay_rollout = selfplay_rollout_for(env)  # the algorithm knows no problem's heuristics
     checkpoint = TrainingCheckpoint(ckpt_dir)
     reserves = check_space(args, model, save, ckpt_dir, replay_path)
     t0 = {clock: f() for clock, f in CLOCKS.items()}

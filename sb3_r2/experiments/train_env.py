@@ -125,3 +125,18 @@ def add_tsp_arguments(group: Any) -> None:
         "greedy tours on fresh instances when training ends (sb3_r2.r2zero.threshold_calibration), or the "
         "self-play games' as played (default: greedy)",
     )
+
+
+def selfplay_rollout_for(env: Any) -> Any:
+    """Expert self-play's roll-out for ``env`` (``--selfplay-rollout-mix``): a maker of the ep greedy roll-out
+    (:func:`sb3_r2.baselines.rollouts.make_rollout`) for a bin-packing env, ``None`` for any other."""
+    import functools
+
+    from sb3_r2.envs.binpack import BinPackEnv
+
+    base = env.unwrapped
+    if not isinstance(base, BinPackEnv):
+        return None
+    from sb3_r2.baselines.rollouts import make_rollout
+
+    return functools.partial(make_rollout, "ep", base.dim, support=base.support)

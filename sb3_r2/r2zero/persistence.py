@@ -103,6 +103,8 @@ class R2ZeroPersistence:
         ]
         runtime = ["reward_buffer", "_search", "_sim", "_rng", "_pending_resume", "_collector", "_selfplay_stats"]
         runtime.append("_ranked_watch")
+        # the self-play levers' env copy, statistics, states, and the roll-out the caller gives
+        runtime += ["_aux_env", "_lever_stats", "_replay_states", "selfplay_rollout"]
         return [*super()._excluded_save_params(), *runtime, FORMAT_KEY, *stale]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
@@ -386,6 +388,7 @@ class R2ZeroPersistence:
         else:
             buf = GameReplay.load(path, max_bytes=replay_bytes_bound(self.observation_space, self.replay_games))
         self.replay_buffer = buf
+        self._replay_states.clear()  # reanalyse: the loaded games have no states
 
     def _get_resume_state(self) -> dict[str, Any]:
         """The random states a resumed run needs, as plain JSON (a safe loader reads them without pickle)."""

@@ -17,6 +17,7 @@ import io
 import pathlib
 import sys
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, TypeVar
 
@@ -24,26 +25,25 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from torch.nn import functional as F
 
-from sb3_r2.common.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
 from sb3_r2.common.mcts import BatchedMCTS, as_simulator
-from sb3_r2.common.monitor_rows import env_monitors, record_episode
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.common.ranked_reward import RankedRewardBuffer
 from sb3_r2.common.ranked_reward_checks import RankedRewardWatch
 from sb3_r2.r2zero.attention import AttentionSetPolicy
-from sb3_r2.r2zero.config import DEFAULTS, R2ZeroConfig
+from sb3_r2.r2zero.config import DEFAULTS, R2ZeroConfig, config_fields
 from sb3_r2.r2zero.game_replay import GameReplay
+from sb3_r2.r2zero.lever_plumbing import R2ZeroLevers
 from sb3_r2.r2zero.model_info import trained_on_from_env
 from sb3_r2.r2zero.persistence import R2ZeroPersistence
 from sb3_r2.r2zero.policies import SetPolicy
 from sb3_r2.r2zero.search_plumbing import R2ZeroSearchPlumbing
+from sb3_r2.r2zero.selfplay import R2ZeroSelfPlay
 from sb3_r2.r2zero.solving import R2ZeroSolving
 from sb3_r2.r2zero.tsp_attention import TSPAttentionPolicy
 
@@ -62,7 +62,7 @@ def _check_single_env(env: Any) -> None:
         )
 
 
-class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorithm):
+class R2Zero(R2ZeroSelfPlay, R2ZeroLevers, R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorithm):
     """Ranked Reward (R2) self-play with MCTS (Laterre et al. 2018, Algorithm 1).
 
     :param policy: ``"SetPolicy"`` (the paper's network, sec. 4.2, the default everywhere), ``"AttentionSetPolicy"``
@@ -116,6 +116,37 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
     :param ray_address: with workers: ``None`` a local Ray (or the initialised one), ``"auto"``/``"ray://..."`` a cluster.
     :param async_selfplay: workers play the next iterations' games while the learner trains (timing-dependent).
     :param max_policy_lag: with ``async_selfplay``, the iterations a game's weights may lag the learner's.
+    :param chunk_games: with workers, the games of one chunk (one worker's lockstep batch; at most
+        ``n_parallel_games``): the chunks depend on it and not on ``n_workers``, so the games are the same with 1 or
+        N workers; the default 25 cuts the 50 games of an iteration into two chunks, one per core of a 2-core machine.
+    :param selfplay_rollout_mix: expert self-play (expert iteration, Anthony et al. 2017): ``lambda`` of AlphaGo's leaf
+        value ``(1 - lambda) v + lambda z`` in the self-play search, ``z`` the ranked return of one extreme-point greedy
+        roll-out (as :meth:`solve`'s ``rollout_mix``; bin packing only); the policy target stays the root visit
+        distribution and the value target the ranked outcome of the game played. ``0``: the network alone.
+    :param selfplay_incumbent: expert self-play: the self-play search tracks its incumbent (the best complete
+        packing it reached anywhere, or the best roll-out completion), and the ranked-reward buffer ``B`` holds that
+        return for each game instead of the played one: the threshold is computed on what the expert found, and the
+        played game is ranked against it (bin packing only). ``False``: ``B`` holds the played returns (the paper).
+    :param mirror_augment: add to ``D`` every game's states mirrored in x (3D: in x, in y, in both) inside their
+        extents, with the env's candidates of the mirrored packing and the game's ``z``
+        (:func:`~sb3_r2.r2zero.selfplay_levers.mirrored_moves`; bin packing only). The policy target is the visit
+        distribution carried to the mirrored moves where at least half of it carries (the env's candidates are tight
+        towards the origin, so most moves have no image among the mirrored state's), else a search of
+        ``reanalyse_simulations`` from the mirrored state guided by the network of the moment.
+    :param self_competition: rank each game against the return of the network's own greedy play of the same
+        instance (the R2 paper's sec. 6.1 proposal; Pirnay & Grimm, ICLR 2023), with the network frozen for the
+        iteration, instead of the buffer's percentile (ties: the buffer's coin; ``max_reward`` still ranks +1). The
+        buffer still records the played returns, and the search's terminal values still rank against its threshold.
+    :param reanalyse_fraction: MuZero Reanalyse (Schrittwieser et al. 2021): this share of every mini-batch (its first
+        ``round(fraction * batch_size)`` samples) gets its policy target recomputed before the step, by a search of
+        ``reanalyse_simulations`` simulations from the sample's state guided by the current network (no noise); the
+        value target stays the game's ``z``. Only states of games played in this process are reanalysed (``D``'s
+        file holds no states): games loaded with :meth:`load_replay_buffer` keep their targets.
+    :param reanalyse_simulations: simulations per reanalysed state.
+    :param selfplay_rollout: with ``selfplay_rollout_mix > 0``, a function of no argument returning a fresh roll-out
+        policy (:class:`~sb3_r2.common.leaf_mixing.Rollout`), called once per iteration, e.g.
+        ``functools.partial(sb3_r2.baselines.rollouts.make_rollout, "ep", dim, support=True)``: the algorithm knows no
+        problem's heuristics. Not saved with the model (give it again to :meth:`load`; ``sb3-r2 train`` gives ep's).
     :param stats_window_size: episodes averaged in the ``rollout/`` logs.
     :param tensorboard_log: tensorboard log folder (``None``: none).
     :param policy_kwargs: extra arguments of the policy (``embed_dim``, ``n_layers``, ``head_dim``,
@@ -164,6 +195,14 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         ray_address: str | None = DEFAULTS.ray_address,
         async_selfplay: bool = DEFAULTS.async_selfplay,
         max_policy_lag: int = DEFAULTS.max_policy_lag,
+        chunk_games: int = DEFAULTS.chunk_games,
+        selfplay_rollout_mix: float = DEFAULTS.selfplay_rollout_mix,
+        selfplay_incumbent: bool = DEFAULTS.selfplay_incumbent,
+        mirror_augment: bool = DEFAULTS.mirror_augment,
+        self_competition: bool = DEFAULTS.self_competition,
+        reanalyse_fraction: float = DEFAULTS.reanalyse_fraction,
+        reanalyse_simulations: int = DEFAULTS.reanalyse_simulations,
+        selfplay_rollout: Callable[[], Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -187,32 +226,12 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         )
         if env is not None and not isinstance(self.action_space, spaces.Discrete):
             raise ValueError(f"R2Zero needs a Discrete action space, got {self.action_space}")
-        # every hyperparameter is checked (and normalised) by its one check in R2ZeroConfig
-        config = R2ZeroConfig(
-            percentile=percentile,
-            max_reward=max_reward,
-            n_simulations=n_simulations,
-            episodes_per_iteration=episodes_per_iteration,
-            reward_buffer_size=reward_buffer_size,
-            replay_games=replay_games,
-            batch_size=batch_size,
-            gradient_steps=gradient_steps,
-            learning_rate=learning_rate,
-            c_puct=c_puct,
-            dirichlet_alpha=dirichlet_alpha,
-            dirichlet_fraction=dirichlet_fraction,
-            temperature=temperature,
-            n_parallel_games=n_parallel_games,
-            value_loss_coef=value_loss_coef,
-            search=search,
-            max_considered_actions=max_considered_actions,
-            gumbel_scale=gumbel_scale,
-            n_threads=n_threads,
-            n_workers=n_workers,
-            ray_address=ray_address,
-            async_selfplay=async_selfplay,
-            max_policy_lag=max_policy_lag,
-        )
+        given = locals()  # the settings as passed: each is checked (and normalised) by its one check in R2ZeroConfig
+        config = R2ZeroConfig(**{f.name: given[f.name] for f in config_fields()})
+        if config.self_competition and config.percentile is None:
+            raise ValueError("self_competition ranks each game as +1 or -1: it needs a percentile (not Rank-Free)")
+        if config.selfplay_incumbent and config.n_workers > 0:
+            raise ValueError("selfplay_incumbent is in-process only (n_workers=0): workers do not return incumbents")
         for name, value in config.as_dict().items():
             if name != "learning_rate":  # BaseAlgorithm holds it (and its schedule)
                 setattr(self, name, value)
@@ -232,6 +251,9 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
         self._sims_per_second = float("nan")
         self._selfplay_stats: dict[str, float] = {}
         self._collector: Any = None  # the Ray workers while learn() runs with n_workers > 0
+        self._aux_env: Any = None  # a copy of the env for the levers' replays, so the games' simulator is never moved
+        self.selfplay_rollout = selfplay_rollout
+        self._lever_stats: list[float] = []  # mirror_augment: the visit mass carried to the mirrors, per sample
         if _init_setup_model:
             self._setup_model()
 
@@ -249,6 +271,8 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
             self.reward_buffer.set_state(self._reward_buffer_state)
         self.replay_buffer = GameReplay(self.replay_games)
         self._ranked_watch = RankedRewardWatch(type(self).__name__, "Monitor")
+        # reanalyse: the states of each game of D played in this process, one per sample (None: no state), newest last
+        self._replay_states: deque[list[Any]] = deque(maxlen=self.replay_games)
         self._rng = np.random.default_rng(self.seed)
         self._search: BatchedMCTS | None = None
         self._sim: Any = None
@@ -345,97 +369,6 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
                 callback.on_training_end()
         return self
 
-    def _rank_game(self, game: GameRecord | Any) -> tuple[float, float]:
-        """Rank a finished game (a :class:`GameRecord` or a worker's ``PlayedGame``) against the buffer (eq. 2), store
-        its moves in ``D``, fill its ``info``'s episode keys and write its row to the env's ``Monitor`` files
-        (:mod:`sb3_r2.common.monitor_rows`); returns ``(z, threshold)``."""
-        z, thr = self.reward_buffer.add_and_rank(game.episode_return)
-        key = self.policy.item_key
-        items = game.extras.get(key) if key is not None else None
-        self.replay_buffer.add_game(game.observations, game.masks, game.policy_targets, z, items=items)
-        info = game.info
-        info["episode"] = {"r": game.episode_return, "l": game.length, "t": round(time.time() - self.start_time / 1e9, 6)}
-        info["ranked_reward"], info["rank_threshold"] = z, thr
-        # R2Zero's buffer is watched as the wrappers' are: a coin-flip ranking (e.g. every game cut by a TimeLimit)
-        self._ranked_watch.episode_end(
-            info, truncated=bool(info.get("TimeLimit.truncated", False)), rank_truncated=True, buffer=self.reward_buffer
-        )
-        for monitor in env_monitors(self.env):  # the game never stepped through it: its row, as Monitor.step writes
-            record_episode(monitor, game.episode_return, game.length, info)
-        self._update_info_buffer([info], np.array([True]))  # SB3's: rollout/success_rate from info["is_success"]
-        self._episode_num += 1
-        return z, thr
-
-    def _count_move(self, callback: BaseCallback, action: int, reward: float, done: bool, info: dict[str, Any]) -> bool:
-        """Count a played move and call ``on_step`` with its ``dones``/``infos``; ``False``: stop training."""
-        self.num_timesteps += 1
-        dones, infos = np.array([done]), [info]
-        rewards, actions = np.array([reward], np.float32), np.array([action])
-        callback.update_locals({"self": self, "dones": dones, "infos": infos, "rewards": rewards, "actions": actions})
-        return bool(callback.on_step())
-
-    def _self_play(self, sim: Any, callback: BaseCallback) -> bool:
-        """Play one iteration's games (Algorithm 1, inner loop); ``False`` when a callback stops training."""
-        if self.n_workers > 0:
-            if self._collector is None:
-                from sb3_r2.r2zero.distributed_selfplay import DistributedSelfPlay  # imports Ray
-
-                self._collector = DistributedSelfPlay(self, sim)
-            return self._collector.collect(callback)
-        t0 = time.perf_counter()
-        callback.on_rollout_start()
-        n_games = self.episodes_per_iteration
-        b = min(self.n_parallel_games, n_games)
-        if self._search is None or self._search.n_trees != b:
-            self._search = self._make_search(sim, b)
-        search = self._search
-        wins, finished = 0, 0
-        thresholds: list[float] = []
-        sims_before, search_before = search.stats["simulations"], search.stats["search_s"]
-
-        def start() -> Any:
-            sim.reset()
-            return sim.get_state()
-
-        def on_game(game: GameRecord) -> None:
-            # ranked now, not after the iteration: the threshold it moves is the one the games in flight are searched
-            # against (their terminal values), as in the paper's sequential self-play
-            nonlocal wins, finished
-            z, thr = self._rank_game(game)
-            wins += z > 0
-            finished += 1
-            thresholds.append(thr)
-
-        def on_move(move: Move) -> bool:
-            return self._count_move(callback, move.action, move.reward, move.done, move.info)
-
-        # Gumbel: the Gumbel draw already samples the move (Danihelka et al. 2022); PUCT samples the visit counts
-        choose = selected_action if self.search == "gumbel" else sample_visits(self._rng, self.temperature)
-        item_key = self.policy.item_key
-        played = play_games(
-            search,
-            sim,
-            start,
-            n_simulations=self.n_simulations,
-            choose=choose,
-            n_games=n_games,
-            add_noise=True,
-            record=True,
-            on_move=on_move,
-            on_game=on_game,
-            record_keys=() if item_key is None else (item_key,),
-        )
-        if played.stopped:
-            return False
-        search_s = search.stats["search_s"] - search_before
-        self._sims_per_second = (search.stats["simulations"] - sims_before) / max(search_s, 1e-9)
-        self._last_win_rate = wins / max(finished, 1)
-        self._last_threshold = thresholds[-1] if thresholds else float("nan")
-        self._selfplay_stats = {"time/games_per_second": finished / max(time.perf_counter() - t0, 1e-9)}
-        callback.update_locals(locals())
-        callback.on_rollout_end()
-        return True
-
     def train(self) -> None:
         """``gradient_steps`` Adam steps on uniform mini-batches of ``D`` (Algorithm 1, last loop)."""
         self.policy.set_training_mode(True)
@@ -445,11 +378,13 @@ class R2Zero(R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorit
             self.policy.set_training_mode(False)
             return
         pol, val, ent = [], [], []
+        n_re = round(self.reanalyse_fraction * self.batch_size)
+        states = self._flat_states(len(samples)) if n_re else []
         for _ in range(self.gradient_steps):
             idx = self._rng.integers(len(samples), size=self.batch_size)
-            actions, mask, pi, z, *items = (
-                th.as_tensor(x, device=self.device) for x in GameReplay.collate([samples[j] for j in idx])
-            )
+            batch = [samples[j] for j in idx]
+            batch = self._reanalysed(batch, idx, states, n_re)
+            actions, mask, pi, z, *items = (th.as_tensor(x, device=self.device) for x in GameReplay.collate(batch))
             logits, value = self.policy.forward_candidates(actions, mask, items[0] if items else None)
             logp = th.log_softmax(logits, dim=-1)
             policy_loss = -th.where(mask, pi * logp, th.zeros_like(logp)).sum(dim=-1).mean()

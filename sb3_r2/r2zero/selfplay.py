@@ -1,0 +1,136 @@
+"""Algorithm 1's inner loop for :class:`~sb3_r2.r2zero.R2Zero`: play an iteration's games with MCTS guided by the
+network (``n_parallel_games`` games searched in lockstep), rank each finished game against the ranked-reward buffer
+(eq. 2) and store its moves in ``D``, counting every move as SB3's ``on_step`` sees it.
+
+With ``n_workers > 0`` the games are played on Ray workers (:mod:`sb3_r2.r2zero.distributed_selfplay`) and ranked
+here, by the same :meth:`R2ZeroSelfPlay._rank_game`.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_r2.common.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
+from sb3_r2.common.monitor_rows import env_monitors, record_episode
+
+__all__ = ["R2ZeroSelfPlay"]
+
+
+class R2ZeroSelfPlay:
+    """Mixed into :class:`~sb3_r2.r2zero.R2Zero`: self-play and the ranking of its games."""
+
+    def _rank_game(
+        self, game: GameRecord | Any, *, start: Any = None, expert_return: float | None = None
+    ) -> tuple[float, float]:
+        """Rank a finished game (a :class:`GameRecord` or a worker's ``PlayedGame``) against the buffer (eq. 2), store
+        its moves in ``D``, fill its ``info``'s episode keys and write its row to the env's ``Monitor`` files
+        (:mod:`sb3_r2.common.monitor_rows`); returns ``(z, threshold)``.
+
+        :param start: the game's start state (read by ``mirror_augment`` and ``self_competition``).
+        :param expert_return: with ``selfplay_incumbent``, the best return the game's search found, which ``B``
+            records instead of the played one.
+        """
+        z, thr = self._rank_return(game.episode_return, start, expert_return)
+        obs, masks, pis, items, mirrored_states = self._training_moves(game, start)
+        self.replay_buffer.add_game(obs, masks, pis, z, items=items)
+        if self.reanalyse_fraction > 0:
+            self._replay_states.append(self._game_states(start, game) + mirrored_states)
+        info = game.info
+        info["episode"] = {"r": game.episode_return, "l": game.length, "t": round(time.time() - self.start_time / 1e9, 6)}
+        info["ranked_reward"], info["rank_threshold"] = z, thr
+        # R2Zero's buffer is watched as the wrappers' are: a coin-flip ranking (e.g. every game cut by a TimeLimit)
+        self._ranked_watch.episode_end(
+            info, truncated=bool(info.get("TimeLimit.truncated", False)), rank_truncated=True, buffer=self.reward_buffer
+        )
+        for monitor in env_monitors(self.env):  # the game never stepped through it: its row, as Monitor.step writes
+            record_episode(monitor, game.episode_return, game.length, info)
+        self._update_info_buffer([info], np.array([True]))  # SB3's: rollout/success_rate from info["is_success"]
+        self._episode_num += 1
+        return z, thr
+
+    def _count_move(self, callback: BaseCallback, action: int, reward: float, done: bool, info: dict[str, Any]) -> bool:
+        """Count a played move and call ``on_step`` with its ``dones``/``infos``; ``False``: stop training."""
+        self.num_timesteps += 1
+        dones, infos = np.array([done]), [info]
+        rewards, actions = np.array([reward], np.float32), np.array([action])
+        callback.update_locals({"self": self, "dones": dones, "infos": infos, "rewards": rewards, "actions": actions})
+        return bool(callback.on_step())
+
+    def _self_play(self, sim: Any, callback: BaseCallback) -> bool:
+        """Play one iteration's games (Algorithm 1, inner loop); ``False`` when a callback stops training."""
+        if self.n_workers > 0:
+            if self._collector is None:
+                from sb3_r2.r2zero.distributed_selfplay import DistributedSelfPlay  # imports Ray
+
+                self._collector = DistributedSelfPlay(self, sim)
+            return self._collector.collect(callback)
+        t0 = time.perf_counter()
+        callback.on_rollout_start()
+        n_games = self.episodes_per_iteration
+        b = min(self.n_parallel_games, n_games)
+        if self._search is None or self._search.n_trees != b:
+            self._search = self._make_search(sim, b)
+        search = self._search
+        # expert self-play: a new roll-out each iteration (it keeps the best completion of every instance it saw)
+        search.evaluate, rollout = self._selfplay_evaluator(search)
+        search.track_incumbent = self.selfplay_incumbent
+        if self.selfplay_incumbent:
+            self._lever_env(sim)  # bin packing only: refused before the first game
+        wins, finished = 0, 0
+        thresholds: list[float] = []
+        starts: list[Any] = []
+        sims_before, search_before = search.stats["simulations"], search.stats["search_s"]
+
+        def start() -> Any:
+            sim.reset()
+            starts.append(sim.get_state())
+            return starts[-1]
+
+        def on_game(game: GameRecord) -> None:
+            # ranked now, not after the iteration: the threshold it moves is the one the games in flight are searched
+            # against (their terminal values), as in the paper's sequential self-play
+            nonlocal wins, finished
+            expert = None
+            if self.selfplay_incumbent:
+                found = [game.episode_return] if game.incumbent is None else [game.episode_return, game.incumbent[0]]
+                best = None if rollout is None else rollout.best_for(starts[game.game].inst)
+                expert = max(found + ([] if best is None else [best[0]]))
+            z, thr = self._rank_game(game, start=starts[game.game], expert_return=expert)
+            wins += z > 0
+            finished += 1
+            thresholds.append(thr)
+
+        def on_move(move: Move) -> bool:
+            return self._count_move(callback, move.action, move.reward, move.done, move.info)
+
+        # Gumbel: the Gumbel draw already samples the move (Danihelka et al. 2022); PUCT samples the visit counts
+        choose = selected_action if self.search == "gumbel" else sample_visits(self._rng, self.temperature)
+        item_key = self.policy.item_key
+        played = play_games(
+            search,
+            sim,
+            start,
+            n_simulations=self.n_simulations,
+            choose=choose,
+            n_games=n_games,
+            add_noise=True,
+            record=True,
+            on_move=on_move,
+            on_game=on_game,
+            record_keys=() if item_key is None else (item_key,),
+        )
+        if played.stopped:
+            return False
+        search_s = search.stats["search_s"] - search_before
+        self._sims_per_second = (search.stats["simulations"] - sims_before) / max(search_s, 1e-9)
+        self._last_win_rate = wins / max(finished, 1)
+        self._last_threshold = thresholds[-1] if thresholds else float("nan")
+        self._selfplay_stats = {"time/games_per_second": finished / max(time.perf_counter() - t0, 1e-9)}
+        self._record_lever_stats()
+        callback.update_locals(locals())
+        callback.on_rollout_end()
+        return True
