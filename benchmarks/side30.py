@@ -4,11 +4,14 @@ Cells 3D-10/20/30/50 and 2D-10/20/30/50 (``--cells``), ``--count`` instances eac
 generator and seeds (:func:`sb3_r2.experiments.benchmark.test_set` at side 30: the same sets as
 ``sb3-r2 benchmark``, and the first ``k`` instances of a 100-instance set are its ``k``-instance set). Methods:
 
-- ``r2``: ``sb3-r2 solve --method r2`` with its defaults (ep roll-outs mixed into the leaf values at
-  ``lambda = 0.5``, 64 simulations, the incumbent, the model's PUCT search; docs/search_levers.md), with the shipped
+- ``r2``: ``sb3-r2 solve --method r2`` with its defaults (greedy roll-outs, guillotine in 2D and ep in 3D, mixed
+  into the leaf values at ``lambda = 0.5``, 64 simulations in 3D and 128 in 2D, the incumbent, the model's PUCT
+  search; docs/search_levers.md), with the shipped
   model nearest to the cell, or ``--model-dir``'s;
 - ``r2-mix``: ``r2`` with ``--rollout-mix 0.5 --simulations 64`` spelled out (the default since the 100-instance run;
   the name of the 20-instance runs before it); not run unless named;
+- ``r2-contact``: ``r2 --rollout ep-contact`` (3D's better roll-out, 10.7 s per 3D-50 instance); not run unless
+  named;
 - ``r2-paper``: ``r2 --rollout-mix 0``: the paper's search, 300 simulations, the network's values alone (and the
   incumbent); not run unless named (44 s per 3D-50 instance);
 - ``r2-net``: the same network alone, over the env's full candidate set;
@@ -64,6 +67,7 @@ METHODS: dict[str, tuple[str, dict, bool]] = {
     "r2": ("r2", {}, False),
     "r2-mix": ("r2", {"rollout_mix": 0.5, "simulations": 64}, False),
     "r2-paper": ("r2", {"rollout_mix": 0.0}, False),
+    "r2-contact": ("r2", {"rollout": "ep-contact"}, False),
     "r2-net": ("r2-net", {}, False),
     "ep-16x16": ("ep", {"starts": 16, "beam": 16}, False),
     "ep-time": ("ep-time", {"starts": 16, "beam": 16}, True),
@@ -74,7 +78,7 @@ METHODS: dict[str, tuple[str, dict, bool]] = {
 }
 TWO_D_ONLY = {"rectpack"}
 #: run only when named in --methods
-NOT_BY_DEFAULT = ("r2-mix", "r2-paper", "cpsat-10s")
+NOT_BY_DEFAULT = ("r2-mix", "r2-paper", "r2-contact", "cpsat-10s")
 
 
 def _cell(name: str) -> tuple[int, int]:
@@ -219,7 +223,7 @@ def _utilisation_table(rows: list[dict], dim: int, sizes: list[int], methods: li
             got.setdefault((r["n_items"], r["method"]), []).append(r["utilisation"])
     lines = ["", "mean volume utilisation (± std): items' volume over the bin's, from the placements", ""]
     lines += ["| method | " + " | ".join(f"{n} items" for n in sizes) + " |", "|---" * (len(sizes) + 1) + "|"]
-    for m in methods:
+    for m in [m for m in methods if any((n, m) in got for n in sizes)]:  # --stored rows may hold none
         cells = [np.array(got[(n, m)]) if (n, m) in got else None for n in sizes]
         lines.append(f"| {m} | " + " | ".join("" if u is None else f"{u.mean():.3f} (± {u.std():.3f})" for u in cells) + " |")
     return lines

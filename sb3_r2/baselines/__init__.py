@@ -56,8 +56,9 @@ ROLLOUTS = ("ep", "ep-contact", "guillotine", "guillotine-bssf", "portfolio")
 ROLLOUTS_2D = ("guillotine", "guillotine-bssf")
 #: the roll-out policy of ``--method r2`` by dimension when ``--rollout`` is not given: the best of each dimension's
 #: roll-outs on a side-30 validation set (seed 1) apart from the benchmark's test sets (docs/search_levers.md,
-#: "Roll-out policies"): in 2D the guillotine packer, in 3D the extreme-point greedy with the contact merit
-R2_DEFAULT_ROLLOUT = {2: "guillotine", 3: "ep-contact"}
+#: "Roll-out policies"): in 2D the guillotine packer; in 3D the extreme-point greedy, since ep-contact (a little
+#: better) takes 10.7 s per 50-item instance on one core, past the 10 s the 3D default is held to
+R2_DEFAULT_ROLLOUT = {2: "guillotine", 3: "ep"}
 #: simulations per move of a search that mixes roll-outs, by dimension, when ``--simulations`` is not given. 3D: 64,
 #: which keeps a 50-item side-30 instance within 10 s on one core. 2D: 128, whose roll-outs cost a fifth of 3D's: at 64
 #: it ended 3 of 30 side-30 2D-30 instances one unit above the rectpack portfolio (0.9831 against 0.9836), at 128 it was
