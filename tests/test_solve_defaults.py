@@ -1,6 +1,6 @@
 """The methods' defaults for settings left unset (:func:`sb3_r2.baselines.method_defaults`): ``--method r2`` on bin
-packing mixes ep roll-outs at ``lambda = 0.5`` with 64 simulations in 3D and 128 in 2D; everything else keeps the paper's
-300."""
+packing mixes roll-outs (guillotine in 2D, ep in 3D) at ``lambda = 0.5`` with 64 simulations in 3D and 128 in 2D;
+everything else keeps the paper's 300."""
 
 from __future__ import annotations
 

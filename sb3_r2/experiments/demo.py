@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     import gymnasium as gym
     import torch as th
 
-    from sb3_r2.baselines import SolveOptions, score
+    from sb3_r2.baselines import R2_DEFAULT_ROLLOUT, SolveOptions, score
     from sb3_r2.baselines.runner import solve_instances
     from sb3_r2.common.files import atomic_path
     from sb3_r2.envs import InstanceSet, generate, save_instances, save_solutions
@@ -74,15 +74,16 @@ def run(args: argparse.Namespace) -> int:
     ]
     if args.dim == 2 and importlib.util.find_spec("rectpack"):
         runs.append(("rectpack portfolio", "rectpack", opts))
+    rollouts = f"{args.simulations} sims, {R2_DEFAULT_ROLLOUT[args.dim]} roll-outs"
     runs += [
         (f"plain MCTS ({args.simulations} sims)", "mcts", opts),
         ("r2-net (this run)", "r2-net", replace(opts, model=model_path)),
-        (f"r2 (this run, {args.simulations} sims, ep roll-outs)", "r2", replace(opts, model=model_path)),
+        (f"r2 (this run, {rollouts})", "r2", replace(opts, model=model_path)),
     ]
     try:
         default_model_path(args.dim)
         if args.n_items == 10:
-            runs.append((f"r2 (shipped model, {args.simulations} sims, ep roll-outs)", "r2", opts))
+            runs.append((f"r2 (shipped model, {rollouts})", "r2", opts))
     except FileNotFoundError:
         pass
     if importlib.util.find_spec("ortools"):
