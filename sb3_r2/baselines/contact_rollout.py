@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from sb3_r2.baselines.ep_rollout import _cost, _permutations
+from sb3_r2.baselines.ep_rollout import _cost, _permutations, _place
 from sb3_r2.baselines.extreme_points import _add_points
 from sb3_r2.baselines.rollout_base import CompletionRollout
 
@@ -178,18 +178,8 @@ def _contact_kernel(todo, lo0, hi0, support):  # pragma: no cover - compiled
                 best_cost, best_touch, best_r = c, touch, r
                 for a in range(d):
                     best_pos[a] = box_lo[a]
-        if not found:  # as ep_pack: beyond every item on the floor is always legal
-            best_pos[:] = 0
-            best_pos[0] = ext[0]
-            best_r = 0
-        for a in range(d):
-            lo[p, a] = best_pos[a]
-            hi[p, a] = best_pos[a] + orient[best_r, a]
-            ext[a] = max(ext[a], hi[p, a])
-            out_pos[t, a] = best_pos[a]
-            out_size[t, a] = orient[best_r, a]
+        n_e = _place(found, best_pos, orient, best_r, lo, hi, ext, out_pos, out_size, t, p, eps, n_e, new)
         p += 1
-        n_e = _add_points(lo, hi, p, eps, n_e, new)
     return out_pos, out_size
 
 

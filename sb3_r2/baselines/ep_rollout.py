@@ -77,6 +77,24 @@ def _permutations(d):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
+def _place(found, best_pos, orient, best_r, lo, hi, ext, out_pos, out_size, t, p, eps, n_e, new):  # pragma: no cover
+    """Place the chosen move, orientation ``best_r`` at ``best_pos``, as packed item ``p`` and the completion's ``t``-th
+    (with no legal move, ep_pack's fallback: beyond every item on the floor, always legal); returns the new number of
+    extreme points. Shared by the completion kernels, once per placed item."""
+    if not found:
+        best_pos[:] = 0
+        best_pos[0] = ext[0]
+        best_r = 0
+    for a in range(lo.shape[1]):
+        lo[p, a] = best_pos[a]
+        hi[p, a] = best_pos[a] + orient[best_r, a]
+        ext[a] = max(ext[a], hi[p, a])
+        out_pos[t, a] = best_pos[a]
+        out_size[t, a] = orient[best_r, a]
+    return _add_points(lo, hi, p + 1, eps, n_e, new)
+
+
+@nb.njit(cache=True, nogil=True)
 def _complete_kernel(todo, lo0, hi0, support):  # pragma: no cover - compiled
     """Corners and sizes of the items ``todo`` (rows in placement order) placed by the greedy after the placed prefix
     ``lo0``/``hi0`` (rows in placement order): the whole of the former Python loop over ``_moves_kernel``,
@@ -212,18 +230,8 @@ def _complete_kernel(todo, lo0, hi0, support):  # pragma: no cover - compiled
                 for a in range(g):
                     best_pos[a] = eps[e, a]
                 best_pos[g] = z
-        if not found:  # as ep_pack: beyond every item on the floor is always legal
-            best_pos[:] = 0
-            best_pos[0] = ext[0]
-            best_r = 0
-        for a in range(d):
-            lo[p, a] = best_pos[a]
-            hi[p, a] = best_pos[a] + orient[best_r, a]
-            ext[a] = max(ext[a], hi[p, a])
-            out_pos[t, a] = best_pos[a]
-            out_size[t, a] = orient[best_r, a]
+        n_e = _place(found, best_pos, orient, best_r, lo, hi, ext, out_pos, out_size, t, p, eps, n_e, new)
         p += 1
-        n_e = _add_points(lo, hi, p, eps, n_e, new)
     return out_pos, out_size
 
 
