@@ -24,8 +24,8 @@ import time
 import numpy as np
 import torch as th
 
-from sb3_r2.common.mcts import stepped_playout
 from sb3_r2.envs import BinPackEnv
+from sb3_r2.search.mcts import stepped_playout
 
 
 def make_net(env: BinPackEnv, policy_name: str = "SetPolicy"):

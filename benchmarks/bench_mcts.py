@@ -1,4 +1,4 @@
-"""Speed of the batched tree search (sb3_r2/common/mcts.py), PUCT and Gumbel AlphaZero, with the SetPolicy network.
+"""Speed of the batched tree search (sb3_r2/search/mcts.py), PUCT and Gumbel AlphaZero, with the SetPolicy network.
 
 Reports per configuration: simulations per second (one simulation = one leaf of one tree) and the share
 of search wall time spent in network evaluation (the leaf evaluator call) and in the env, with ``B`` games
@@ -19,9 +19,9 @@ import gymnasium as gym
 import torch as th
 
 import sb3_r2  # noqa: F401  (registers the envs)
-from sb3_r2.common.game_driver import play_games, selected_action
-from sb3_r2.common.mcts import SEARCH_KINDS, make_search
 from sb3_r2.r2zero import R2Zero
+from sb3_r2.search.game_driver import play_games, selected_action
+from sb3_r2.search.mcts import SEARCH_KINDS, make_search
 
 
 def bench(

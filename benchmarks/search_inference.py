@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_r2.common.selection import SEARCH_KINDS as SEARCHES
+from sb3_r2.search.selection import SEARCH_KINDS as SEARCHES
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_ARMS = ["puct:16,32,64,300", "gumbel:4,8,16,32,64"]

@@ -302,7 +302,7 @@ class BinPackEnv(StateChecks, gym.Env):
     def random_playout(self, state: BinPackState, rng: np.random.Generator) -> float:
         """Play uniformly random legal moves from ``state`` to the end and return the reward still to come.
 
-        The plain MCTS roll-out (:func:`sb3_r2.common.mcts.random_rollout_evaluator` uses it when present):
+        The plain MCTS roll-out (:func:`sb3_r2.search.mcts.random_rollout_evaluator` uses it when present):
         the same moves, the same draws (``rng.integers(n_legal)`` per move) and the same reward as stepping
         a copy of the env, without building states and observations that a roll-out never looks at. The
         env's own state is left unchanged.

@@ -1,4 +1,4 @@
-"""The game driver (sb3_r2/common/game_driver.py): records, hooks and stopping, the pool of games, move choosers."""
+"""The game driver (sb3_r2/search/game_driver.py): records, hooks and stopping, the pool of games, move choosers."""
 
 from __future__ import annotations
 
@@ -7,7 +7,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sb3_r2.common.game_driver import (
+from sb3_r2.envs.binpack import BinPackEnv
+from sb3_r2.envs.generator import generate
+from sb3_r2.envs.geometry import check_packing, packing_reward
+from sb3_r2.search.game_driver import (
     Move,
     most_visited,
     play_games,
@@ -15,10 +18,7 @@ from sb3_r2.common.game_driver import (
     selected_action,
     trim,
 )
-from sb3_r2.common.mcts import SearchOutput, make_search, random_rollout_evaluator
-from sb3_r2.envs.binpack import BinPackEnv
-from sb3_r2.envs.generator import generate
-from sb3_r2.envs.geometry import check_packing, packing_reward
+from sb3_r2.search.mcts import SearchOutput, make_search, random_rollout_evaluator
 
 
 def identity(r):

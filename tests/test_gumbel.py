@@ -1,4 +1,4 @@
-"""Gumbel AlphaZero search (sb3_r2/common/gumbel.py through BatchedMCTS): sequential halving, the considered
+"""Gumbel AlphaZero search (sb3_r2/search/gumbel.py through BatchedMCTS): sequential halving, the considered
 actions, the policy-improvement property, optimality on tiny instances, determinism, batched = one tree."""
 
 from __future__ import annotations
@@ -10,7 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_r2.common.gumbel import (
+from sb3_r2.envs.binpack import BinPackEnv
+from sb3_r2.envs.generator import generate
+from sb3_r2.search.gumbel import (
     completed_q,
     gumbel_interior_selection,
     gumbel_root_selection,
@@ -19,9 +21,7 @@ from sb3_r2.common.gumbel import (
     sequence_of_considered_visits,
     sigma_q,
 )
-from sb3_r2.common.mcts import BatchedMCTS, make_search, visit_policy
-from sb3_r2.envs.binpack import BinPackEnv
-from sb3_r2.envs.generator import generate
+from sb3_r2.search.mcts import BatchedMCTS, make_search, visit_policy
 
 
 def identity(r):

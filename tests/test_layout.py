@@ -15,7 +15,7 @@ import sb3_r2
 import sb3_r2.envs
 
 ROOT = Path(sb3_r2.__file__).parent
-LIBRARY = ("sb3_r2.r2zero", "sb3_r2.common", "sb3_r2.baselines")
+LIBRARY = ("sb3_r2.r2zero", "sb3_r2.common", "sb3_r2.search", "sb3_r2.baselines")
 ENVS = Path(sb3_r2.envs.__file__).parent
 BENCHMARKS = ROOT.parent / "benchmarks"
 #: the one file allowed over the size limit: the CP-SAT model is one long formulation
@@ -66,7 +66,7 @@ def test_the_algorithm_does_not_import_the_method_registry():
 
 def test_importing_the_library_loads_no_application():
     code = (
-        "import sys, sb3_r2.r2zero, sb3_r2.baselines, sb3_r2.common\n"
+        "import sys, sb3_r2.r2zero, sb3_r2.baselines, sb3_r2.common, sb3_r2.search\n"
         "print(sorted(m for m in sys.modules if m.startswith('sb3_r2.experiments')))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout

@@ -1,4 +1,4 @@
-"""Batched PUCT search (sb3_r2/common/mcts.py): optimality on tiny instances, tree invariants, reuse, batching."""
+"""Batched PUCT search (sb3_r2/search/mcts.py): optimality on tiny instances, tree invariants, reuse, batching."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_r2.common.game_driver import play_games
-from sb3_r2.common.mcts import (
+from sb3_r2.envs.binpack import BinPackEnv
+from sb3_r2.envs.generator import generate
+from sb3_r2.search.game_driver import play_games
+from sb3_r2.search.mcts import (
     BatchedMCTS,
     DeepCopySimulator,
     as_simulator,
@@ -17,8 +19,6 @@ from sb3_r2.common.mcts import (
     ranked_values,
     visit_policy,
 )
-from sb3_r2.envs.binpack import BinPackEnv
-from sb3_r2.envs.generator import generate
 
 th.set_num_threads(1)
 

@@ -10,7 +10,6 @@ from sb3_r2.baselines import SolveOptions
 from sb3_r2.baselines.ep_rollout import EpRollout, ep_complete
 from sb3_r2.baselines.extreme_points import ep_pack, item_orders
 from sb3_r2.baselines.runner import solve_instances
-from sb3_r2.common.leaf_mixing import mixed_evaluator
 from sb3_r2.envs import check_packing, packing_reward
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.generator import generate
@@ -18,6 +17,7 @@ from sb3_r2.envs.instances import InstanceSet
 from sb3_r2.experiments.cli import main
 from sb3_r2.r2zero.inference import load_model
 from sb3_r2.r2zero.levers import replay_actions
+from sb3_r2.search.leaf_mixing import mixed_evaluator
 
 
 @pytest.fixture(scope="module")

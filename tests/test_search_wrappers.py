@@ -1,5 +1,5 @@
 """Wrappers around a searchable env: TimeLimit is part of the search, transparent wrappers are silent, every other
-wrapper that self-play and solve bypass gets one warning naming it (sb3_r2/common/search_wrappers.py)."""
+wrapper that self-play and solve bypass gets one warning naming it (sb3_r2/search/search_wrappers.py)."""
 
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ from gymnasium.wrappers import FilterObservation, RecordEpisodeStatistics, TimeL
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_r2 import R2Zero
-from sb3_r2.common.mcts import as_simulator
 from sb3_r2.common.ranked_reward import RankedRewardWrapper
-from sb3_r2.common.search_wrappers import BypassedWrapperWarning, TimedState, TimeLimitSimulator
 from sb3_r2.envs import BinPackEnv
+from sb3_r2.search.mcts import as_simulator
+from sb3_r2.search.search_wrappers import BypassedWrapperWarning, TimedState, TimeLimitSimulator
 
 TINY = {
     "n_simulations": 4,

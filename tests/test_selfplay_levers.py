@@ -16,10 +16,10 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_r2 import R2Zero
 from sb3_r2.baselines.rollouts import make_rollout
-from sb3_r2.common.expert_selfplay import expert_evaluator
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.geometry import candidate_placements
 from sb3_r2.r2zero.selfplay_levers import MIRRORS, _carry_policy, greedy_return, mirror_state, mirrored_moves
+from sb3_r2.search.expert_selfplay import expert_evaluator
 
 th.set_num_threads(1)
 

@@ -1,5 +1,5 @@
 """The extreme-point greedy as a roll-out policy: complete a partial packing of :class:`~sb3_r2.envs.binpack.BinPackEnv`
-from a search leaf, for the leaf-value mixing of :mod:`sb3_r2.common.leaf_mixing` (AlphaGo's ``z`` roll-out
+from a search leaf, for the leaf-value mixing of :mod:`sb3_r2.search.leaf_mixing` (AlphaGo's ``z`` roll-out
 outcome, Silver et al. 2016, with ``ep``'s greedy as the fast roll-out policy).
 
 :func:`ep_complete` rebuilds the extreme points of the leaf's placed items (in their placement order, as

@@ -3,8 +3,8 @@ of :class:`~sb3_r2.envs.binpack.BinPackEnv`) to packings, score them as the env 
 completion as a candidate for the incumbent answer.
 
 A roll-out is an object built by the caller that knows the problem (:func:`sb3_r2.baselines.rollouts.make_rollout`) and
-handed to the search (:func:`sb3_r2.common.leaf_mixing.mixed_evaluator`, ``R2Zero.solve(rollout=...)``). It satisfies
-:class:`sb3_r2.common.leaf_mixing.Rollout`: ``rollout(states, returns) -> final returns`` and ``best_for(instance)``.
+handed to the search (:func:`sb3_r2.search.leaf_mixing.mixed_evaluator`, ``R2Zero.solve(rollout=...)``). It satisfies
+:class:`sb3_r2.search.leaf_mixing.Rollout`: ``rollout(states, returns) -> final returns`` and ``best_for(instance)``.
 """
 
 from __future__ import annotations

@@ -16,12 +16,12 @@ from __future__ import annotations
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions, SolveResult, method_defaults
-from sb3_r2.common.game_driver import play_games
-from sb3_r2.common.mcts import make_search, random_rollout_evaluator
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.r2zero.inference import greedy_packing, load_model
 from sb3_r2.r2zero.model_info import instance_side
+from sb3_r2.search.game_driver import play_games
+from sb3_r2.search.mcts import make_search, random_rollout_evaluator
 
 __all__ = ["PLAIN_MCTS_C_PUCT", "model_for", "play_plain_mcts", "solve_mcts", "solve_r2", "solve_r2_batch", "solve_r2_net"]
 
@@ -100,7 +100,7 @@ def play_plain_mcts(env, rollout_env, opts: SolveOptions, c_puct: float):
     ranking), ``opts.simulations`` per move (``opts.extra["c_puct"]`` overrides ``c_puct``), roll-outs drawn from
     ``opts.seed``. Shared by the bin-packing and TSP ``mcts`` methods.
 
-    :return: the played game's :class:`~sb3_r2.common.game_driver.GameRecord`.
+    :return: the played game's :class:`~sb3_r2.search.game_driver.GameRecord`.
     """
     rng = np.random.default_rng(opts.seed)
     identity = lambda r: np.asarray(r, dtype=np.float64)  # noqa: E731

@@ -5,7 +5,7 @@ network weights and the ranking threshold of the iteration are fixed. This modul
 distributed self-play, as in RLlib's AlphaZero (which carried R2), muzero-general and LightZero: a Ray actor
 (:class:`GameWorker`, made remote by :func:`remote_worker_class`) holds a copy of the env and of the policy network,
 and plays one :class:`Chunk` of games at a time through the shared game driver
-(:func:`~sb3_r2.common.game_driver.play_games`, its games searched in lockstep), with
+(:func:`~sb3_r2.search.game_driver.play_games`, its games searched in lockstep), with
 
 - the weights of the chunk's iteration (one ``ray.put`` per iteration, loaded once per new version),
 - that iteration's ranking threshold, frozen (:class:`FrozenRankedValue`), for the terminal values in search,
@@ -29,9 +29,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sb3_r2.common.expert_selfplay import expert_evaluator
-from sb3_r2.common.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
-from sb3_r2.common.mcts import as_simulator, make_search, ranked_values
+from sb3_r2.search.expert_selfplay import expert_evaluator
+from sb3_r2.search.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
+from sb3_r2.search.mcts import as_simulator, make_search, ranked_values
 
 __all__ = [
     "Chunk",
@@ -103,11 +103,11 @@ class WorkerSpec(NamedTuple):
     :param observation_space: its observation space.
     :param action_space: its action space.
     :param policy_kwargs: its keyword arguments.
-    :param search: :func:`~sb3_r2.common.mcts.make_search` settings (``kind``, ``c_puct``, ...; not the trees).
+    :param search: :func:`~sb3_r2.search.mcts.make_search` settings (``kind``, ``c_puct``, ...; not the trees).
     :param n_simulations: simulations per move.
     :param temperature: move sampling temperature (PUCT), a float or a function of the move index.
     :param n_threads: torch CPU threads of the worker.
-    :param rollout_mix: expert self-play's ``lambda`` (:func:`~sb3_r2.common.expert_selfplay.expert_evaluator`), 0: off.
+    :param rollout_mix: expert self-play's ``lambda`` (:func:`~sb3_r2.search.expert_selfplay.expert_evaluator`), 0: off.
     :param rollout: with ``rollout_mix > 0``, a function of no argument returning a fresh roll-out (one per chunk).
     """
 
@@ -142,7 +142,7 @@ class Chunk(NamedTuple):
 
 
 class PlayedGame(NamedTuple):
-    """One game a worker played: :class:`~sb3_r2.common.game_driver.GameRecord`'s fields without the final state,
+    """One game a worker played: :class:`~sb3_r2.search.game_driver.GameRecord`'s fields without the final state,
     and each move's action, reward and ``info`` (the last one is ``info``)."""
 
     observations: list[np.ndarray]

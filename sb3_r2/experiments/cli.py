@@ -42,7 +42,6 @@ from sb3_r2.baselines.runner import (
 from sb3_r2.common.disk_space import DiskFullError, disk_full_message, is_disk_full
 from sb3_r2.common.files import check_writable
 from sb3_r2.common.interrupts import STOP_SIGNALS, mark_command_process
-from sb3_r2.common.selection import SEARCH_KINDS
 from sb3_r2.common.workers import check_jobs, cpu_count
 from sb3_r2.envs.generator import GENERATORS, check_generator, generate_set
 from sb3_r2.envs.instances import (
@@ -55,6 +54,7 @@ from sb3_r2.envs.instances import (
     save_instances,
 )
 from sb3_r2.experiments.argtypes import finite_non_negative_float, positive_int
+from sb3_r2.search.selection import SEARCH_KINDS
 
 __all__ = ["add_solve_options", "build_parser", "console_main", "main", "options_from_args"]
 

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 from numbers import Real
 from typing import Any
 
-from sb3_r2.common.mcts import SEARCH_KINDS  # the tree searches of make_search
 from sb3_r2.common.validation import int_at_least, percentile_or_none, positive_number
+from sb3_r2.search.mcts import SEARCH_KINDS  # the tree searches of make_search
 
 __all__ = ["DEFAULTS", "SEARCH_KINDS", "UPPER_BOUNDS", "R2ZeroConfig", "check_setting", "config_fields"]
 

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from sb3_r2.common.expert_selfplay import expert_evaluator
-from sb3_r2.common.game_driver import GameRecord
 from sb3_r2.r2zero.selfplay_levers import greedy_return, is_binpack, mirrored_moves
+from sb3_r2.search.expert_selfplay import expert_evaluator
+from sb3_r2.search.game_driver import GameRecord
 
 __all__ = ["R2ZeroLevers"]
 
@@ -26,7 +26,7 @@ class R2ZeroLevers:
     ``reanalyse_fraction``, ``selfplay_rollout_mix``, ...).
 
     :ivar selfplay_rollout: expert self-play's roll-out, a function of no argument returning a fresh roll-out
-        object (:class:`sb3_r2.common.leaf_mixing.Rollout`, e.g. ``functools.partial(
+        object (:class:`sb3_r2.search.leaf_mixing.Rollout`, e.g. ``functools.partial(
         sb3_r2.baselines.rollouts.make_rollout, "ep", dim, support=True)``), called once per iteration since a
         roll-out keeps every instance's best completion; given by the caller that knows the problem (``sb3-r2
         train`` gives the ep roll-out), not saved with the model. Needed when ``selfplay_rollout_mix > 0``.

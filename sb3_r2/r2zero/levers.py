@@ -1,12 +1,12 @@
 """Search-side levers of :meth:`R2Zero.solve <sb3_r2.r2zero.solving.R2ZeroSolving.solve>` (issue 16), each off by default:
 
 * **incumbent** (Schadd et al. 2008, single-player MCTS): the answer is the best complete solution the search reached
-  anywhere in its trees (:meth:`~sb3_r2.common.mcts.BatchedMCTS.take_incumbent`), or, with roll-outs, the best
+  anywhere in its trees (:meth:`~sb3_r2.search.mcts.BatchedMCTS.take_incumbent`), or, with roll-outs, the best
   roll-out completion, when it beats the played path; ties keep the played path.
 * **roll-out mixing** (Silver et al. 2016): leaf values ``(1 - lambda) v + lambda z`` with a roll-out policy passed in
-  (:mod:`sb3_r2.common.leaf_mixing`; bin packing's are :mod:`sb3_r2.baselines.rollouts`).
+  (:mod:`sb3_r2.search.leaf_mixing`; bin packing's are :mod:`sb3_r2.baselines.rollouts`).
 
-This module turns a finished :class:`~sb3_r2.common.game_driver.GameRecord` into the answer, and recovers the action
+This module turns a finished :class:`~sb3_r2.search.game_driver.GameRecord` into the answer, and recovers the action
 path of an incumbent found in a tree by replaying its placements in the env.
 """
 
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_r2.common.game_driver import GameRecord
+from sb3_r2.search.game_driver import GameRecord
 
 __all__ = ["answer", "replay_actions"]
 

@@ -31,7 +31,6 @@ from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from torch.nn import functional as F
 
-from sb3_r2.common.mcts import BatchedMCTS, as_simulator
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.common.ranked_reward import RankedRewardBuffer
 from sb3_r2.common.ranked_reward_checks import RankedRewardWatch
@@ -46,6 +45,7 @@ from sb3_r2.r2zero.search_plumbing import R2ZeroSearchPlumbing
 from sb3_r2.r2zero.selfplay import R2ZeroSelfPlay
 from sb3_r2.r2zero.solving import R2ZeroSolving
 from sb3_r2.r2zero.tsp_attention import TSPAttentionPolicy
+from sb3_r2.search.mcts import BatchedMCTS, as_simulator
 
 __all__ = ["GameReplay", "R2Zero"]
 
@@ -77,7 +77,7 @@ class R2Zero(R2ZeroSelfPlay, R2ZeroLevers, R2ZeroSearchPlumbing, R2ZeroPersisten
         honoured (its step count is part of the search state, a state at the limit is terminal); ``Monitor``,
         ``OrderEnforcing``, ``PassiveEnvChecker`` and ``RecordEpisodeStatistics`` change nothing the search sees;
         every other wrapper (``TransformReward``, ``RankedRewardWrapper`` ...) is bypassed, with one
-        :class:`~sb3_r2.common.search_wrappers.BypassedWrapperWarning` naming it.
+        :class:`~sb3_r2.search.search_wrappers.BypassedWrapperWarning` naming it.
     :param learning_rate: Adam learning rate, a float or a schedule of the remaining progress (sec. 5:
         "trained by gradient descent (Adam)"; the rate is not given in the paper).
     :param episodes_per_iteration: games ``M`` per iteration (sec. 5: 50).
@@ -144,7 +144,7 @@ class R2Zero(R2ZeroSelfPlay, R2ZeroLevers, R2ZeroSearchPlumbing, R2ZeroPersisten
         file holds no states): games loaded with :meth:`load_replay_buffer` keep their targets.
     :param reanalyse_simulations: simulations per reanalysed state.
     :param selfplay_rollout: with ``selfplay_rollout_mix > 0``, a function of no argument returning a fresh roll-out
-        policy (:class:`~sb3_r2.common.leaf_mixing.Rollout`), called once per iteration, e.g.
+        policy (:class:`~sb3_r2.search.leaf_mixing.Rollout`), called once per iteration, e.g.
         ``functools.partial(sb3_r2.baselines.rollouts.make_rollout, "ep", dim, support=True)``: the algorithm knows no
         problem's heuristics. Not saved with the model (give it again to :meth:`load`; ``sb3-r2 train`` gives ep's).
     :param stats_window_size: episodes averaged in the ``rollout/`` logs.

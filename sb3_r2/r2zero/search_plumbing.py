@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_r2.common.mcts import BatchedMCTS, make_search, ranked_values
+from sb3_r2.search.mcts import BatchedMCTS, make_search, ranked_values
 
 __all__ = ["R2ZeroSearchPlumbing"]
 

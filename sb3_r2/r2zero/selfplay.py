@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_r2.common.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
 from sb3_r2.common.monitor_rows import env_monitors, record_episode
+from sb3_r2.search.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
 
 __all__ = ["R2ZeroSelfPlay"]
 

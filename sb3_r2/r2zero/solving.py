@@ -1,6 +1,6 @@
 """Inference with a trained :class:`~sb3_r2.r2zero.R2Zero`: the network alone (:meth:`~R2ZeroSolving.predict`) and
 the search guided by it (:meth:`~R2ZeroSolving.solve`, deterministic, one game per instance on the game driver
-:func:`~sb3_r2.common.game_driver.play_games`).
+:func:`~sb3_r2.search.game_driver.play_games`).
 
 :class:`R2ZeroSolving` is mixed into ``R2Zero`` (before SB3's ``BaseAlgorithm``, whose ``predict`` it replaces), as
 :class:`~sb3_r2.r2zero.persistence.R2ZeroPersistence` is; it reads the model's settings and builds its searches
@@ -14,14 +14,14 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from sb3_r2.common.game_driver import GameRecord, play_games
-from sb3_r2.common.leaf_mixing import Rollout, check_mix, mixed_evaluator
-from sb3_r2.common.mcts import as_simulator
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.r2zero.array_inputs import tsp_states
 from sb3_r2.r2zero.config import check_setting
 from sb3_r2.r2zero.levers import answer
 from sb3_r2.r2zero.problems import space_problem
+from sb3_r2.search.game_driver import GameRecord, play_games
+from sb3_r2.search.leaf_mixing import Rollout, check_mix, mixed_evaluator
+from sb3_r2.search.mcts import as_simulator
 
 __all__ = ["R2ZeroSolving"]
 
@@ -94,7 +94,7 @@ class R2ZeroSolving:
             only (it replays the placements): other envs answer with the played path.
         :param rollout_mix: ``lambda`` of AlphaGo's leaf value ``(1 - lambda) v + lambda z`` (Silver et al. 2016), ``z``
             the ranked return of one completion of the leaf by ``rollout``; ``0``: the network alone, as before.
-        :param rollout: the roll-out policy (:class:`~sb3_r2.common.leaf_mixing.Rollout`), needed when ``rollout_mix``
+        :param rollout: the roll-out policy (:class:`~sb3_r2.search.leaf_mixing.Rollout`), needed when ``rollout_mix``
             is above 0; built by the caller that knows the problem, e.g. for bin packing
             ``sb3_r2.baselines.rollouts.make_rollout("ep", dim, support=support)``. One object may serve many calls:
             it keeps its best completion per instance record.

@@ -8,7 +8,7 @@ all of them), and the best tour of any variant is kept:
   where every env tour begins) times the 8 symmetries of the unit square applied to the coordinates (the tour
   lengths are the same, the network's inputs are not).
 * **Roll-outs at the leaves** (AlphaGo's ``V = (1 - lambda) v + lambda z``, Silver et al. 2016, through
-  :func:`~sb3_r2.common.leaf_mixing.mixed_evaluator`): the leaf's partial tour completed by nearest neighbour and
+  :func:`~sb3_r2.search.leaf_mixing.mixed_evaluator`): the leaf's partial tour completed by nearest neighbour and
   the completion improved by 2-opt with the partial tour held fixed (:class:`TSPRollout`).
 * **Values against the instance's own reference**: every variant's instance carries, as the baseline of the env's
   ``nn_ratio`` reward, the length of its 2-opt tour (the ``2opt`` method's), and a finished tour is ranked against
@@ -31,12 +31,12 @@ import numpy as np
 
 from sb3_r2.baselines.tsp import rotate_to_start
 from sb3_r2.baselines.tsp.local_search import complete_nearest, polish, tour_cost, two_opt_inplace
-from sb3_r2.common.game_driver import play_games
-from sb3_r2.common.leaf_mixing import check_mix, mixed_evaluator
 from sb3_r2.common.ranked_reward import ranked_values
 from sb3_r2.envs.tsp import TSPEnv
 from sb3_r2.envs.tsp.env import make_instance, nearest_neighbour_tour
 from sb3_r2.envs.tsp.tours import check_tour, tour_length
+from sb3_r2.search.game_driver import play_games
+from sb3_r2.search.leaf_mixing import check_mix, mixed_evaluator
 
 __all__ = [
     "N_SYMMETRIES",

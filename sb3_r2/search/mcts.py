@@ -7,12 +7,12 @@ one leaf per tree with the simulator, evaluates all new leaves with **one** call
 (solving a single instance) the descent runs on ``(1, K)`` row views with far less numpy overhead per
 simulation; both paths call the same selection functions, so they build the same tree bit for bit.
 
-Selection is a parameter (:class:`~sb3_r2.common.selection.Selection`): a root-prior transform, a root and
-an interior selection function over :class:`~sb3_r2.common.selection.NodeStats` rows, and the summary of a
-finished search (:class:`SearchOutput`). :func:`~sb3_r2.common.selection.puct` and
-:func:`~sb3_r2.common.gumbel.gumbel` build the two we ship.
+Selection is a parameter (:class:`~sb3_r2.search.selection.Selection`): a root-prior transform, a root and
+an interior selection function over :class:`~sb3_r2.search.selection.NodeStats` rows, and the summary of a
+finished search (:class:`SearchOutput`). :func:`~sb3_r2.search.selection.puct` and
+:func:`~sb3_r2.search.gumbel.gumbel` build the two we ship.
 The arrays and their upkeep (growth, clearing, storing evaluations, tree reuse) are in
-:mod:`sb3_r2.common.tree_storage`.
+:mod:`sb3_r2.search.tree_storage`.
 
 An unvisited action's ``Q`` is the parent's mean value (PUCT; Gumbel completes it with mctx's mixed value),
 and a terminal child's ``Q`` is its terminal value against the *current* target (the terminal-value function,
@@ -28,11 +28,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sb3_r2.common.gumbel import completed_q, gumbel
 from sb3_r2.common.protocol import SearchableEnv
 from sb3_r2.common.ranked_reward import ranked_values
-from sb3_r2.common.selection import SEARCH_KINDS, NodeStats, RootData, Selection, puct, visit_policy
-from sb3_r2.common.simulators import (
+from sb3_r2.search.gumbel import completed_q, gumbel
+from sb3_r2.search.selection import SEARCH_KINDS, NodeStats, RootData, Selection, puct, visit_policy
+from sb3_r2.search.simulators import (
     DeepCopySimulator,
     LeafEvaluator,
     TerminalValue,
@@ -40,7 +40,7 @@ from sb3_r2.common.simulators import (
     random_rollout_evaluator,
     stepped_playout,
 )
-from sb3_r2.common.tree_storage import TreeStorage
+from sb3_r2.search.tree_storage import TreeStorage
 
 __all__ = [
     "SEARCH_KINDS",

@@ -1,6 +1,6 @@
 """What the tree search does with the gymnasium wrappers around a searchable env.
 
-The search steps the *unwrapped* env (:func:`~sb3_r2.common.simulators.as_simulator`): it stores states and
+The search steps the *unwrapped* env (:func:`~sb3_r2.search.simulators.as_simulator`): it stores states and
 restores them, which a wrapper's own counters and buffers cannot follow. So:
 
 * ``TimeLimit`` is honoured: its step limit becomes part of the search state (:class:`TimeLimitSimulator`); a state

@@ -1,4 +1,4 @@
-"""The array storage of :class:`~sb3_r2.common.mcts.BatchedMCTS`'s ``B`` trees, and its upkeep.
+"""The array storage of :class:`~sb3_r2.search.mcts.BatchedMCTS`'s ``B`` trees, and its upkeep.
 
 Storage is array based, like mctx: node ``i`` of tree ``b`` has ``visits[b, i]``, ``value_sum[b, i]``,
 ``raw_value[b, i]`` (its evaluation), ``terminal[b, i]``, ``returns[b, i]`` (the MDP return accumulated from

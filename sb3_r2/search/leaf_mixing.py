@@ -1,6 +1,6 @@
 """Leaf values mixed from the network and a roll-out: AlphaGo's ``V(s_L) = (1 - lambda) v(s_L) + lambda z_L``
 (Silver et al. 2016, "Mastering the game of Go with deep neural networks and tree search", eq. in sec. "Searching
-with policy and value networks"), for :class:`~sb3_r2.common.mcts.BatchedMCTS`.
+with policy and value networks"), for :class:`~sb3_r2.search.mcts.BatchedMCTS`.
 
 ``z_L`` is the outcome of one roll-out from the leaf, put on the scale the tree stores by the search's own
 terminal-value function (R2: the ranked reward of the roll-out's final return against the current threshold, as a
@@ -10,7 +10,7 @@ A roll-out policy is an object that satisfies :class:`Rollout`, built by the cal
 in (bin packing: :func:`sb3_r2.baselines.rollouts.make_rollout`), so the search imports no heuristic. A search that
 mixes roll-outs is made as::
 
-    search = make_search(...)                      # sb3_r2.common.mcts, with the network's evaluator
+    search = make_search(...)                      # sb3_r2.search.mcts, with the network's evaluator
     search.evaluate = mixed_evaluator(search.evaluate, rollout, search.terminal_value, mix)
 
 and, for the incumbent answer, ``rollout.best_for(instance)`` gives the best completion the roll-outs reached.
@@ -22,7 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from sb3_r2.common.simulators import LeafEvaluator, TerminalValue
+from sb3_r2.search.simulators import LeafEvaluator, TerminalValue
 
 __all__ = ["Rollout", "check_mix", "mixed_evaluator"]
 

@@ -3,7 +3,7 @@
 Self-play (:meth:`R2Zero._self_play <sb3_r2.r2zero.R2Zero>`), inference (:meth:`R2Zero.solve
 <sb3_r2.r2zero.R2Zero.solve>`, ``sb3-r2 solve --method r2|mcts``) and the ablation all play their games through
 :func:`play_games`. It keeps up to ``search.n_trees`` games in flight, searched in lockstep (one
-:meth:`~sb3_r2.common.mcts.BatchedMCTS.search` call per move of all of them, so their leaves share network calls, as
+:meth:`~sb3_r2.search.mcts.BatchedMCTS.search` call per move of all of them, so their leaves share network calls, as
 in DeepMind's mctx), reuses each game's tree after its move, and starts the next game in the tree a finished game
 freed until ``n_games`` games were started (the pool of AlphaZero-style self-play workers, here in one process).
 
@@ -23,7 +23,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sb3_r2.common.mcts import BatchedMCTS, SearchOutput, visit_policy
+from sb3_r2.search.mcts import BatchedMCTS, SearchOutput, visit_policy
 
 __all__ = [
     "GameRecord",
@@ -169,12 +169,12 @@ def play_games(
     """Play games to the end with ``search``, up to ``search.n_trees`` of them at once in lockstep.
 
     Every move of a game: search its tree (``n_simulations`` more simulations; the tree keeps its sub-tree from the
-    move before, :meth:`~sb3_r2.common.mcts.BatchedMCTS.reroot`), record the policy target, pick the move with
+    move before, :meth:`~sb3_r2.search.mcts.BatchedMCTS.reroot`), record the policy target, pick the move with
     ``choose``, step the simulator. When a game ends, ``on_game`` sees its record, then ``on_move`` its last move, and
     the next start (if fewer than ``n_games`` were started) takes over its tree.
 
-    :param search: the search (:func:`~sb3_r2.common.mcts.make_search`); its trees are (re)set here.
-    :param simulator: the search protocol's simulator (:func:`~sb3_r2.common.mcts.as_simulator`), the one the
+    :param search: the search (:func:`~sb3_r2.search.mcts.make_search`); its trees are (re)set here.
+    :param simulator: the search protocol's simulator (:func:`~sb3_r2.search.mcts.as_simulator`), the one the
         search steps; left in an unspecified state.
     :param starts: the games' start states (non-terminal simulator states), or a function that starts the next
         game and returns its state (self-play: ``simulator.reset()``, then its state), called when a tree is free.

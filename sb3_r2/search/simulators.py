@@ -1,4 +1,4 @@
-"""Simulators and leaf evaluators for tree search (:mod:`sb3_r2.common.mcts`).
+"""Simulators and leaf evaluators for tree search (:mod:`sb3_r2.search.mcts`).
 
 :func:`as_simulator` gives the object the search steps: a :class:`~sb3_r2.common.protocol.SearchableEnv` as it is,
 any other small gymnasium env through :class:`DeepCopySimulator`. :func:`random_rollout_evaluator` is the plain
@@ -15,7 +15,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_r2.common.protocol import SearchableEnv, is_searchable
-from sb3_r2.common.search_wrappers import TimeLimitSimulator, search_wrappers, warn_bypassed
+from sb3_r2.search.search_wrappers import TimeLimitSimulator, search_wrappers, warn_bypassed
 
 __all__ = [
     "DeepCopySimulator",
@@ -80,11 +80,11 @@ class DeepCopySimulator:
 def as_simulator(env: Any) -> SearchableEnv:
     """The object tree search steps: the unwrapped env if it is searchable, else a :class:`DeepCopySimulator`.
 
-    A searchable env's wrappers are not stepped (:mod:`sb3_r2.common.search_wrappers`): a ``TimeLimit`` is
-    honoured through a :class:`~sb3_r2.common.search_wrappers.TimeLimitSimulator` (the step count in the state),
+    A searchable env's wrappers are not stepped (:mod:`sb3_r2.search.search_wrappers`): a ``TimeLimit`` is
+    honoured through a :class:`~sb3_r2.search.search_wrappers.TimeLimitSimulator` (the step count in the state),
     ``Monitor``, ``OrderEnforcing``, ``PassiveEnvChecker`` and ``RecordEpisodeStatistics`` change nothing the
     search sees, and any other wrapper gets one
-    :class:`~sb3_r2.common.search_wrappers.BypassedWrapperWarning` per env. A deep-copied env keeps its wrappers.
+    :class:`~sb3_r2.search.search_wrappers.BypassedWrapperWarning` per env. A deep-copied env keeps its wrappers.
 
     :param env: a gymnasium env (wrapped or not).
     :raises TypeError: if the action space is not ``Discrete``.

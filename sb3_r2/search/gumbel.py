@@ -1,5 +1,5 @@
 """Gumbel AlphaZero's selection (Danihelka, Guez, Schrittwieser, Silver: "Policy improvement by planning with
-Gumbel", ICLR 2022), as numpy array functions for :class:`sb3_r2.common.mcts.BatchedMCTS`.
+Gumbel", ICLR 2022), as numpy array functions for :class:`sb3_r2.search.mcts.BatchedMCTS`.
 
 Written after DeepMind's mctx (``mctx/_src/policies.py``: ``gumbel_muzero_policy`` and its root and interior
 selection in ``action_selection.py``; ``seq_halving.py``; ``qtransforms.qtransform_completed_by_mix_value``):
@@ -26,7 +26,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from sb3_r2.common.selection import NodeStats, RootData, RootInit, Selection
+from sb3_r2.search.selection import NodeStats, RootData, RootInit, Selection
 
 __all__ = [
     "completed_q",
@@ -228,7 +228,7 @@ def gumbel_interior_selection(
 def gumbel(
     *, max_considered_actions: int = 16, gumbel_scale: float = 1.0, c_visit: float = 50.0, c_scale: float = 1.0
 ) -> Selection:
-    """Gumbel AlphaZero as a :class:`~sb3_r2.common.selection.Selection` (no Dirichlet noise: the Gumbel draw explores).
+    """Gumbel AlphaZero as a :class:`~sb3_r2.search.selection.Selection` (no Dirichlet noise: the Gumbel draw explores).
 
     :param max_considered_actions: ``m``, the most actions sequential halving considers at the root.
     :param gumbel_scale: scale of the Gumbel draws when searching with noise.

@@ -1,11 +1,11 @@
-"""Action selection for :class:`sb3_r2.common.mcts.BatchedMCTS`, as pure array functions (mctx style).
+"""Action selection for :class:`sb3_r2.search.mcts.BatchedMCTS`, as pure array functions (mctx style).
 
 The search gathers the statistics of the ``n`` nodes it is at (one per tree) into a :class:`NodeStats` of
 ``(n, K)`` rows and asks a :class:`Selection` for one action per row: its ``root`` function at the root
 (which also sees the per-search :class:`RootData`), its ``interior`` function below. The batched wave and
 the one-tree descent call the same functions (the latter on ``(1, K)`` rows), so the two build the same
 tree. A :class:`Selection` also holds the root-prior transform (Dirichlet noise for PUCT, the Gumbel draw
-for Gumbel AlphaZero, :mod:`sb3_r2.common.gumbel`) and the summary of a finished search (policy target and
+for Gumbel AlphaZero, :mod:`sb3_r2.search.gumbel`) and the summary of a finished search (policy target and
 selected action).
 
 This module holds PUCT (AlphaZero; R2 paper sec. 4, Algorithm 1):
@@ -31,7 +31,7 @@ __all__ = [
     "visit_policy",
 ]
 
-#: the searches :func:`sb3_r2.common.mcts.make_search` builds (here, not in mcts: the CLI reads it without torch)
+#: the searches :func:`sb3_r2.search.mcts.make_search` builds (here, not in mcts: the CLI reads it without torch)
 SEARCH_KINDS = ("puct", "gumbel")
 
 _NEG = np.finfo(np.float64).min
@@ -72,7 +72,7 @@ RootTransform = Callable[..., RootInit]
 class Selection(NamedTuple):
     """A search algorithm, as the functions the tree search is parameterised by.
 
-    :param root_init: root-prior transform, called once per :meth:`~sb3_r2.common.mcts.BatchedMCTS.search`.
+    :param root_init: root-prior transform, called once per :meth:`~sb3_r2.search.mcts.BatchedMCTS.search`.
     :param root: ``(NodeStats, RootData) -> actions (n,)`` at the roots; ``None``: ``interior`` there too.
     :param interior: ``NodeStats -> actions (n,)`` below the roots.
     :param summarize: ``(NodeStats, RootData) -> (policy_target (n, K), selected_action (n,))`` of the roots.
