@@ -65,12 +65,10 @@ def test_chunks_of_chunk_games_give_the_same_results_with_one_or_two_workers():
 
 
 def test_chunk_size_is_chunk_games_capped_by_the_lockstep_batch():
-    from sb3_r2.r2zero.distributed_selfplay import DistributedSelfPlay
+    from sb3_r2.r2zero.distributed_selfplay import chunk_size
 
     env = gym.make("sb3_r2:BinPack2D-v0", n_items=4)
     # the default: the 50 games of an iteration in two chunks of 25
     for kwargs, size in [({}, 25), ({"chunk_games": 7}, 7), ({"n_parallel_games": 5}, 5), ({"episodes_per_iteration": 3}, 3)]:
         model = R2Zero("SetPolicy", env, n_workers=1, device="cpu", seed=0, **kwargs)
-        collector = DistributedSelfPlay.__new__(DistributedSelfPlay)
-        collector.model = model
-        assert collector.chunk_size == size
+        assert chunk_size(model.chunk_games, model.n_parallel_games, model.episodes_per_iteration) == size

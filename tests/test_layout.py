@@ -106,3 +106,32 @@ def test_no_file_over_the_size_limit():
     files.update({f"benchmarks/{p.relative_to(BENCHMARKS)}": p for p in BENCHMARKS.rglob("*.py")})  # none when installed
     sizes = {k: len(p.read_text(encoding="utf-8").splitlines()) for k, p in files.items()}
     assert {k: n for k, n in sizes.items() if n > MAX_LINES and k not in LONG_FILES} == {}
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(["sb3_r2", *(parts[:-1] if parts[-1] == "__init__" else parts)])
+
+
+def test_no_import_circle_even_through_local_or_type_checking_imports():
+    """The import graph of the package (the envs too) has no cycle, counting every import statement: a function-local
+    import or one under ``TYPE_CHECKING`` is still an arrow (the self-play collector knows no model)."""
+    files = {_module_name(p): p for p in ROOT.rglob("*.py")}
+    files.update({_module_name(ROOT / "envs" / p.relative_to(ENVS)): p for p in ENVS.rglob("*.py")})
+    graph = {m: {n for n in _imports(p) if n in files and n != m} for m, p in files.items()}
+    circles, done, path = [], set(), []
+
+    def visit(m: str) -> None:  # depth-first: an arrow back into the current path closes a circle
+        path.append(m)
+        for n in sorted(graph[m]):
+            if n in path:
+                circles.append(path[path.index(n) :] + [n])
+            elif n not in done:
+                visit(n)
+        path.pop()
+        done.add(m)
+
+    for m in sorted(graph):
+        if m not in done:
+            visit(m)
+    assert circles == []

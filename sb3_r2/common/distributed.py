@@ -14,8 +14,8 @@ and plays one :class:`Chunk` of games at a time through the shared game driver
 A chunk's games, their lockstep batches (and so the network's float rounding) and its random draws depend only on
 the chunk, never on which worker plays it or how many workers there are: results are the same with 1 or N workers,
 and a chunk replayed after its worker died gives the same games. The worker returns plain numpy records
-(:class:`PlayedChunk`); ranking them, the replay, training and callbacks stay with the learner
-(:mod:`sb3_r2.r2zero.distributed_selfplay`).
+(:class:`PlayedChunk` of :class:`~sb3_r2.search.game_driver.GameRecord`); ranking them, the replay, training and
+callbacks stay with the learner (:mod:`sb3_r2.r2zero.distributed_selfplay`).
 
 Ray is imported lazily (:func:`import_ray`): the library imports and trains in-process without it.
 """
@@ -32,13 +32,13 @@ import numpy as np
 from sb3_r2.search.expert_selfplay import expert_evaluator
 from sb3_r2.search.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
 from sb3_r2.search.mcts import as_simulator, make_search, ranked_values
+from sb3_r2.search.network_evaluator import network_evaluator
 
 __all__ = [
     "Chunk",
     "FrozenRankedValue",
     "GameWorker",
     "PlayedChunk",
-    "PlayedGame",
     "WorkerSpec",
     "import_ray",
     "init_ray",
@@ -141,28 +141,13 @@ class Chunk(NamedTuple):
     seed: list[int]
 
 
-class PlayedGame(NamedTuple):
-    """One game a worker played: :class:`~sb3_r2.search.game_driver.GameRecord`'s fields without the final state,
-    and each move's action, reward and ``info`` (the last one is ``info``)."""
-
-    observations: list[np.ndarray]
-    masks: list[np.ndarray]
-    policy_targets: list[np.ndarray]
-    episode_return: float
-    length: int
-    info: dict[str, Any]
-    actions: list[int]
-    rewards: list[float]
-    infos: list[dict[str, Any]]
-    extras: dict[str, list[np.ndarray]] = {}  # noqa: RUF012  (GameRecord.extras: the recorded item features)
-
-
 class PlayedChunk(NamedTuple):
     """What a worker returns for a :class:`Chunk`.
 
     :param seq: the chunk's number.
     :param version: the weights version it was played with.
-    :param games: its games in game order.
+    :param games: its games in game order, with each move's reward and ``info`` (:attr:`GameRecord.rewards`,
+        :attr:`GameRecord.infos`), without the final state.
     :param busy_s: seconds the worker spent playing it (weights loading included).
     :param simulations: simulations run.
     :param search_s: seconds in search.
@@ -171,7 +156,7 @@ class PlayedChunk(NamedTuple):
 
     seq: int
     version: int
-    games: list[PlayedGame]
+    games: list[GameRecord]
     busy_s: float
     simulations: int
     search_s: float
@@ -224,16 +209,8 @@ class GameWorker:
         rng = np.random.default_rng(chunk.seed)
 
         key = self.policy.item_key
-
-        def evaluate(obs: list[Any], states: list[Any], returns: np.ndarray, masks: np.ndarray):
-            actions = obs[0]["actions"][None] if len(obs) == 1 else np.stack([o["actions"] for o in obs])
-            if key is None:
-                return self.policy.evaluate_numpy(actions, masks)
-            items = obs[0][key][None] if len(obs) == 1 else np.stack([o[key] for o in obs])
-            return self.policy.evaluate_numpy(actions, masks, items)
-
         rollout = spec.rollout() if spec.rollout_mix > 0 and spec.rollout is not None else None
-        evaluate, _ = expert_evaluator(evaluate, rollout, terminal, spec.rollout_mix)
+        evaluate, _ = expert_evaluator(network_evaluator(self.policy), rollout, terminal, spec.rollout_mix)
         search = make_search(
             self.sim, evaluate, terminal, n_trees=len(chunk.starts), n_actions=self.n_actions, rng=rng, **spec.search
         )
@@ -267,21 +244,10 @@ class GameWorker:
         )
 
 
-def _played_game(rec: GameRecord, moves: list[Move]) -> PlayedGame:
+def _played_game(rec: GameRecord, moves: list[Move]) -> GameRecord:
     infos = [m.info for m in moves]
     infos[-1] = rec.info  # the game's info is its last move's, as on_move sees it in-process
-    return PlayedGame(
-        rec.observations,
-        rec.masks,
-        rec.policy_targets,
-        rec.episode_return,
-        rec.length,
-        rec.info,
-        [m.action for m in moves],
-        [m.reward for m in moves],
-        infos,
-        rec.extras,
-    )
+    return rec._replace(state=None, incumbent=None, rewards=[m.reward for m in moves], infos=infos)
 
 
 def remote_worker_class() -> Any:

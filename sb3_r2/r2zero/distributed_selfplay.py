@@ -1,17 +1,19 @@
 """The learner side of distributed self-play: deal an iteration's games to Ray workers, rank what comes back.
 
-:class:`DistributedSelfPlay` is what :meth:`R2Zero._self_play <sb3_r2.r2zero.R2Zero>` runs when ``n_workers > 0``.
-Each iteration (R2 paper, Algorithm 1) it
+:class:`DistributedSelfPlay` is what :class:`~sb3_r2.r2zero.R2Zero`'s self-play (:mod:`sb3_r2.r2zero.selfplay`) runs
+when ``n_workers > 0``. It knows no model: it is built from the workers' :class:`~sb3_r2.common.distributed.WorkerSpec`
+and the learner's simulator, and each iteration (R2 paper, Algorithm 1) it
 
 1. draws the ``episodes_per_iteration`` start states from the learner's env, in game order, and cuts them into
    chunks of ``min(chunk_games, n_parallel_games)`` games (the lockstep batch of one worker, never a function of the
    worker count; :class:`~sb3_r2.common.distributed.Chunk`),
    each with a generator seeded from ``(seed, iteration, first game index)``;
-2. puts the network weights in Ray's object store once (``ray.put``) with the frozen ranking threshold of the
-   iteration, and hands chunks to idle workers (:class:`~sb3_r2.common.distributed.GameWorker`);
-3. ranks every finished game against the learner's **one** ranked-reward buffer, in game-index order whatever
-   the order the chunks come back in (RLlib's AlphaZero kept one buffer per worker: Algorithm 1 has one), fills the
-   replay ``D`` and calls ``on_step`` once per move of every game, with ``dones``/``infos`` as in-process.
+2. puts the network weights the learner gives it in Ray's object store once (``ray.put``) with the frozen ranking
+   threshold of the iteration, and hands chunks to idle workers (:class:`~sb3_r2.common.distributed.GameWorker`);
+3. gives the learner every finished game in game-index order whatever the order the chunks come back in
+   (:meth:`DistributedSelfPlay.games`): the learner ranks each against its **one** ranked-reward buffer (RLlib's
+   AlphaZero kept one buffer per worker: Algorithm 1 has one), fills the replay ``D`` and calls ``on_step`` once per
+   move, with ``dones``/``infos`` as in-process.
 
 A worker that dies (its task raises ``RayActorError``) is replaced by a new actor and its chunk is played again,
 from the same start states and seed: no game is lost, none counted twice, and the result is what it would have been.
@@ -27,90 +29,96 @@ from __future__ import annotations
 import bisect
 import time
 import warnings
-from typing import TYPE_CHECKING, Any
+from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_r2.common.distributed import Chunk, FrozenRankedValue, PlayedChunk, WorkerSpec, init_ray, remote_worker_class
+from sb3_r2.r2zero.selfplay_iteration import SelfPlayIteration
+from sb3_r2.search.game_driver import GameRecord
 
-if TYPE_CHECKING:
-    from sb3_r2.r2zero.r2zero import R2Zero
+__all__ = ["DistributedSelfPlay", "chunk_size"]
 
-__all__ = ["DistributedSelfPlay"]
+
+def chunk_size(chunk_games: int, n_parallel_games: int, episodes_per_iteration: int) -> int:
+    """Games per chunk: ``chunk_games``, at most the lockstep batch ``n_parallel_games`` and the iteration's games."""
+    return min(chunk_games, n_parallel_games, episodes_per_iteration)
 
 
 class DistributedSelfPlay:
-    """Ray workers playing an :class:`~sb3_r2.r2zero.R2Zero` model's self-play games (started here, one per
-    ``n_workers``; :meth:`shutdown` ends them).
+    """Ray workers playing a learner's self-play games (started here, one per ``n_workers``; :meth:`shutdown` ends
+    them).
 
-    :param model: the learner.
+    :param spec: what every worker is built from.
     :param sim: the learner's simulator, which draws the start states.
+    :param n_workers: the workers.
+    :param ray_address: the Ray to join (:func:`~sb3_r2.common.distributed.init_ray`).
+    :param games_per_iteration: the games of an iteration.
+    :param chunk_size: games per chunk (:func:`chunk_size`).
+    :param seed: the root of every chunk's seed; ``None``: one drawn here.
+    :param async_selfplay: hand out the next iterations' chunks before the learner trains.
+    :param max_policy_lag: with ``async_selfplay``, the iterations planned ahead.
+
+    :ivar workers: the worker actors, by slot.
+    :ivar restarts: workers replaced.
+    :ivar replayed: chunks handed out again after their worker died.
+    :ivar played_by: ``(iteration, worker pid)`` of every chunk given to the learner, in order.
     """
 
-    def __init__(self, model: R2Zero, sim: Any) -> None:
-        self.model, self.sim = model, sim
-        self.ray = init_ray(model.ray_address, model.n_workers)
-        spec = WorkerSpec(
-            env=model.env.envs[0],
-            policy_class=model.policy_class,
-            observation_space=model.observation_space,
-            action_space=model.action_space,
-            policy_kwargs=dict(model.policy_kwargs),
-            search={
-                "kind": model.search,
-                "c_puct": model.c_puct,
-                "dirichlet_alpha": model.dirichlet_alpha,
-                "dirichlet_fraction": model.dirichlet_fraction,
-                "max_considered_actions": model.max_considered_actions,
-                "gumbel_scale": model.gumbel_scale,
-            },
-            n_simulations=model.n_simulations,
-            temperature=model.temperature,
-            n_threads=1 if model.n_threads is None else model.n_threads,
-            rollout_mix=model.selfplay_rollout_mix,
-            rollout=model._expert_rollout(),
-        )
+    def __init__(
+        self,
+        spec: WorkerSpec,
+        sim: Any,
+        *,
+        n_workers: int,
+        ray_address: str | None,
+        games_per_iteration: int,
+        chunk_size: int,
+        seed: int | None,
+        async_selfplay: bool,
+        max_policy_lag: int,
+    ) -> None:
+        self.sim = sim
+        self.games_per_iteration, self.chunk_size = games_per_iteration, chunk_size
+        self.async_selfplay, self.max_policy_lag = async_selfplay, max_policy_lag
+        self.ray = init_ray(ray_address, n_workers)
         self._spec = self.ray.put(spec)
-        n_chunks = -(-model.episodes_per_iteration // self.chunk_size)
-        if n_chunks < model.n_workers:
+        n_chunks = -(-games_per_iteration // chunk_size)
+        if n_chunks < n_workers:
             warnings.warn(
-                f"R2Zero: an iteration has {n_chunks} chunk(s) of {self.chunk_size} games for "
-                f"n_workers={model.n_workers}: {model.n_workers - n_chunks} worker(s) idle; lower chunk_games",
-                stacklevel=4,
+                f"R2Zero: an iteration has {n_chunks} chunk(s) of {chunk_size} games for "
+                f"n_workers={n_workers}: {n_workers - n_chunks} worker(s) idle; lower chunk_games",
+                stacklevel=5,
             )
         cpus = self.ray.cluster_resources().get("CPU", 0)
-        if cpus < model.n_workers:  # each worker asks for one CPU: the others would wait for ever
-            raise ValueError(f"n_workers={model.n_workers} needs {model.n_workers} CPUs, this Ray has {cpus:g}")
+        if cpus < n_workers:  # each worker asks for one CPU: the others would wait for ever
+            raise ValueError(f"n_workers={n_workers} needs {n_workers} CPUs, this Ray has {cpus:g}")
         self._actor_class = remote_worker_class()
-        self.workers: list[Any] = [self._actor_class.remote(self._spec) for _ in range(model.n_workers)]
-        self.restarts = 0  # workers replaced
-        self.replayed = 0  # chunks handed out again after their worker died
-        self.played_by: list[tuple[int, int]] = []  # (iteration, worker pid) of every ingested chunk, in order
+        self.workers: list[Any] = [self._actor_class.remote(self._spec) for _ in range(n_workers)]
+        self.restarts = 0
+        self.replayed = 0
+        self.played_by: list[tuple[int, int]] = []
         # a run without a seed still derives every chunk's seed from one root, drawn here
-        self._root = model.seed if model.seed is not None else int(np.random.SeedSequence().entropy % 2**63)
-        self._per_worker = 2 if model.async_selfplay else 1  # async: one queued behind the running one
+        self._root = seed if seed is not None else int(np.random.SeedSequence().entropy % 2**63)
+        self._per_worker = 2 if async_selfplay else 1  # async: one queued behind the running one
         self._pending: list[Chunk] = []  # planned, not handed out, by seq
         self._inflight: dict[Any, tuple[int, Chunk, Any]] = {}  # ref -> (worker slot, chunk, actor)
         self._results: dict[int, PlayedChunk] = {}
         self._plans: dict[int, list[int]] = {}  # iteration -> its chunks' seqs
         self._seq = 0
-        self._starts: dict[int, list[Any]] = {}  # seq -> its chunk's start states, until ingested (the levers read them)
+        self._starts: dict[int, list[Any]] = {}  # seq -> its chunk's start states, until given to the learner
         self._weights: tuple[int, Any, FrozenRankedValue] | None = None
         self._window_start: float | None = None  # end of the previous collection: the iteration's training is in it
         self._busy_s = 0.0
-
-    @property
-    def chunk_size(self) -> int:
-        """Games per chunk: ``chunk_games``, at most ``n_parallel_games`` and the iteration's games."""
-        m = self.model
-        return min(m.chunk_games, m.n_parallel_games, m.episodes_per_iteration)
+        self._t0 = self._wait_s = self._search_s = 0.0
+        self._simulations = 0
+        self._lags: list[int] = []
 
     # ------------------------------------------------------------------ planning and dispatch
     def _plan(self, iteration: int) -> None:
         """Draw the iteration's start states (the learner's env, in game order) and cut them into chunks."""
-        m = self.model
-        n, b = m.episodes_per_iteration, self.chunk_size
+        n, b = self.games_per_iteration, self.chunk_size
         starts = []
         for _ in range(n):
             self.sim.reset()
@@ -123,14 +131,6 @@ class DistributedSelfPlay:
             seqs.append(self._seq)
             self._seq += 1
         self._plans[iteration] = seqs
-
-    def _put_weights(self) -> None:
-        m = self.model
-        weights = {k: v.detach().cpu().numpy() for k, v in m.policy.state_dict().items()}
-        buf = m.reward_buffer
-        threshold = None if m.percentile is None or len(buf) == 0 else float(buf.threshold())
-        terminal = FrozenRankedValue(threshold, buf.max_reward, rank_free=m.percentile is None)
-        self._weights = (m._iteration, self.ray.put(weights), terminal)
 
     def _dispatch(self) -> None:
         """Hand planned chunks to workers with free room, in seq order."""
@@ -168,61 +168,55 @@ class DistributedSelfPlay:
         self._dispatch()
 
     # ------------------------------------------------------------------ one iteration
-    def collect(self, callback: BaseCallback) -> bool:
-        """Play and ingest one iteration's games; ``False`` when a callback stopped training."""
-        m = self.model
-        t0 = time.perf_counter()
-        window_start = self._window_start if self._window_start is not None else t0
-        callback.on_rollout_start()
-        iteration = m._iteration
-        self._put_weights()
+    def games(
+        self, iteration: int, weights: dict[str, np.ndarray], terminal: FrozenRankedValue
+    ) -> Iterator[tuple[GameRecord, Any]]:
+        """Play iteration ``iteration``'s games and yield each ``(game, start state)`` in game order, as its chunk
+        comes back (:attr:`GameRecord.rewards` and :attr:`GameRecord.infos` filled); then call :meth:`finish`.
+
+        :param weights: the learner's policy ``state_dict`` as numpy arrays, put in the object store once.
+        :param terminal: the frozen ranking threshold the workers' searches value terminal states with.
+        """
+        self._t0 = time.perf_counter()
+        self._wait_s, self._simulations, self._search_s, self._lags = 0.0, 0, 0.0, []
+        self._weights = (iteration, self.ray.put(weights), terminal)
         if iteration not in self._plans:
             self._plan(iteration)
         self._dispatch()
-        wait_s, wins, finished, lags, sims, search_s = 0.0, 0, 0, [], 0, 0.0
-        thresholds: list[float] = []
         for seq in self._plans.pop(iteration):
             while seq not in self._results:
                 tw = time.perf_counter()
                 self._wait()
-                wait_s += time.perf_counter() - tw
+                self._wait_s += time.perf_counter() - tw
             played = self._results.pop(seq)
             starts = self._starts.pop(seq)
             self.played_by.append((iteration, played.worker))
-            sims, search_s = sims + played.simulations, search_s + played.search_s
+            self._simulations += played.simulations
+            self._search_s += played.search_s
             for game, start in zip(played.games, starts):
-                z, thr = m._rank_game(game, start=start)
-                wins, finished = wins + (z > 0), finished + 1
-                thresholds.append(thr)
-                lags.append(iteration - played.version)
-                for t in range(game.length):
-                    done = t == game.length - 1
-                    if not m._count_move(callback, game.actions[t], game.rewards[t], done, game.infos[t]):
-                        return False
-        if m.async_selfplay:  # the next iterations' games, played while the learner trains
-            for ahead in range(iteration + 1, iteration + 1 + m.max_policy_lag):
+                self._lags.append(iteration - played.version)
+                yield game, start
+
+    def finish(self, iteration: int, played: SelfPlayIteration) -> None:
+        """After all of :meth:`games`: with ``async_selfplay`` hand out the next iterations' chunks (played while the
+        learner trains); fill ``played``'s simulations, search time and the workers' ``time/`` statistics."""
+        if self.async_selfplay:
+            for ahead in range(iteration + 1, iteration + 1 + self.max_policy_lag):
                 if ahead not in self._plans:
                     self._plan(ahead)
             self._dispatch()
         now = time.perf_counter()
-        window = max(now - window_start, 1e-9)
+        window = max(now - (self._window_start if self._window_start is not None else self._t0), 1e-9)
         busy, self._busy_s = self._busy_s, 0.0
-        m._last_win_rate = wins / max(finished, 1)
-        m._last_threshold = thresholds[-1] if thresholds else float("nan")
-        m._sims_per_second = sims / max(search_s, 1e-9)
-        m._selfplay_stats = {
-            "time/games_per_second": finished / max(now - t0, 1e-9),
+        played.simulations, played.search_s = self._simulations, self._search_s
+        played.stats = {
             "time/worker_utilisation": min(busy / (len(self.workers) * window), 1.0),
-            "time/learner_idle": wait_s / window,
+            "time/learner_idle": self._wait_s / window,
             "time/worker_restarts": self.restarts,
         }
-        m._record_lever_stats()
-        if m.async_selfplay:
-            m._selfplay_stats["time/policy_lag"] = float(np.mean(lags)) if lags else 0.0
+        if self.async_selfplay:
+            played.stats["time/policy_lag"] = float(np.mean(self._lags)) if self._lags else 0.0
         self._window_start = now
-        callback.update_locals(locals())
-        callback.on_rollout_end()
-        return True
 
     def shutdown(self) -> None:
         """End the workers (what they were playing is dropped)."""

@@ -78,7 +78,7 @@ class R2ZeroLevers:
             return buf.rank(ret, threshold=thr), thr
         return buf.add_and_rank(ret)
 
-    def _training_moves(self, game: Any, start: Any) -> tuple[list, list, list, list | None, list[Any]]:
+    def _training_moves(self, game: GameRecord, start: Any) -> tuple[list, list, list, list | None, list[Any]]:
         """A game's ``(observations, masks, policy targets, items, mirrored states)`` for ``D``: its own moves, and with
         ``mirror_augment`` their mirrors (targets carried, or searched where they do not carry)."""
         key = self.policy.item_key
@@ -86,8 +86,7 @@ class R2ZeroLevers:
         obs, masks, pis = game.observations, game.masks, game.policy_targets
         if not self.mirror_augment:
             return obs, masks, pis, items, []
-        moves = game.moves if isinstance(game, GameRecord) else game.actions
-        mirrors, carried = mirrored_moves(self._lever_env(self._sim), start, moves, pis, item_key=key)
+        mirrors, carried = mirrored_moves(self._lever_env(self._sim), start, game.moves, pis, item_key=key)
         m_pis = mirrors["pis"]
         searched = [k for k, pi in enumerate(m_pis) if pi is None]
         if searched:  # no exact image of the visits: a search of the mirrored state with the current network
@@ -98,12 +97,12 @@ class R2ZeroLevers:
         items = None if items is None else [*items, *mirrors["items"]]
         return [*obs, *mirrors["actions"]], [*masks, *mirrors["masks"]], [*pis, *m_pis], items, mirrors["states"]
 
-    def _game_states(self, start: Any, game: Any) -> list[Any]:
+    def _game_states(self, start: Any, game: GameRecord) -> list[Any]:
         """The state before every move of a finished game, replayed from its start in the levers' env."""
         env = self._lever_env(self._sim)
         env.set_state(start)
         states = []
-        for action in game.moves if isinstance(game, GameRecord) else game.actions:
+        for action in game.moves:
             states.append(env.get_state())
             env.step(int(action))
         return states

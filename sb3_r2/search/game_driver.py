@@ -62,6 +62,10 @@ class GameRecord(NamedTuple):
         ``obs[key]`` (untrimmed); empty when none was asked for.
     :param incumbent: ``(return, final state)`` of the best complete game the search reached anywhere in its tree
         during this game, when the search tracks one (``track_incumbent``; Schadd et al. 2008), else ``None``.
+    :param rewards: per move, its reward, and
+    :param infos: per move, its step's ``info`` (the last one is ``info``): filled where the moves are counted after
+        the game rather than as they are played (a self-play worker's records, :mod:`sb3_r2.common.distributed`),
+        else empty. A worker's record has no final ``state`` (``None``): the learner never reads it.
     """
 
     game: int
@@ -75,6 +79,8 @@ class GameRecord(NamedTuple):
     state: Any
     extras: dict[str, list[np.ndarray]] = {}  # noqa: RUF012  (a default of the NamedTuple, never mutated)
     incumbent: tuple[float, Any] | None = None
+    rewards: list[float] = []  # noqa: RUF012  (as extras)
+    infos: list[dict[str, Any]] = []  # noqa: RUF012  (as extras)
 
 
 class Move(NamedTuple):
