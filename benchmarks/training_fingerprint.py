@@ -3,8 +3,9 @@
 Each case trains a tiny model (2D and 3D bin packing, TSP, in-process and on two Ray workers, some self-play levers
 on) with a fixed seed and one torch thread, then records the SHA-256 of every parameter tensor, of the replay ``D``
 (its ``.npz`` arrays), of the ranked-reward buffer's values and state, and of the saved model's ``data`` JSON (its
-clock readings masked). ``record DIR`` writes them to ``DIR/fingerprints.json``; ``check DIR`` recomputes them and
-prints every difference (exit 1 if any).
+clock readings and memory addresses masked), and of every shipped model's ``data`` once loaded and saved again.
+``record DIR`` writes them to ``DIR/fingerprints.json``; ``check DIR`` recomputes them and prints every difference
+(exit 1 if any).
 
     python benchmarks/training_fingerprint.py record runs/r2core-base
     python benchmarks/training_fingerprint.py check runs/r2core-base
@@ -17,6 +18,7 @@ import functools
 import hashlib
 import io
 import json
+import re
 import sys
 import tempfile
 import zipfile
@@ -70,6 +72,14 @@ CASES: dict[str, tuple[str, dict[str, Any], dict[str, Any], int]] = {
 _CLOCK_KEYS = ("start_time", "ep_info_buffer", "_sims_per_second")
 
 
+#: SB3's ``data`` JSON describes the policy class with the repr of its functions, which holds memory addresses
+_ADDRESS = re.compile(rb" at 0x[0-9a-f]+")
+
+
+def _unaddressed(data: bytes) -> bytes:
+    return _ADDRESS.sub(b" at 0x", data)
+
+
 def _sha(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()[:16]
 
@@ -99,21 +109,24 @@ def fingerprint(name: str) -> dict[str, Any]:
             data = json.load(io.TextIOWrapper(z.open("data"), encoding="utf-8"))
     for key in _CLOCK_KEYS:
         data.pop(key, None)
-    out["model.data"] = _sha(json.dumps(data, sort_keys=True).encode())
+    for episode in data.get("_sb3_r2", {}).get("ep_info_buffer", []):  # its plain copy, with each game's clock reading
+        episode.pop("t", None)
+    out["model.data"] = _sha(_unaddressed(json.dumps(data, sort_keys=True).encode()))
     out["model.data.keys"] = list(data)  # in the file's order
     out["num_timesteps"] = model.num_timesteps
     return out
 
 
 def resaved_models() -> dict[str, str]:
-    """SHA-256 of the ``data`` member of every shipped model after loading and saving it again (byte for byte)."""
+    """SHA-256 of the ``data`` member of every shipped model after loading and saving it again (byte for byte, but
+    memory addresses)."""
     folder = Path(__file__).resolve().parents[1] / "sb3_r2" / "models"
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for path in sorted(folder.glob("*.zip")):
             R2Zero.load(path, device="cpu").save(Path(tmp) / path.name)
             with zipfile.ZipFile(Path(tmp) / path.name) as z:
-                out[path.name] = _sha(z.read("data"))
+                out[path.name] = _sha(_unaddressed(z.read("data")))
     return out
 
 
