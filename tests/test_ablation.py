@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import shutil
 
@@ -11,6 +12,7 @@ import pytest
 import torch as th
 
 from sb3_r2.experiments.ablation import (
+    ABLATION_CONFIG,
     REWARD_BINS,
     GameRewardRecorder,
     parse_percentile,
@@ -28,7 +30,8 @@ from sb3_r2.experiments.cli import main
 
 th.set_num_threads(1)
 
-TINY = dict(total_timesteps=36, n_simulations=2, episodes_per_iteration=3, gradient_steps=2, batch_size=8, n_items=6)
+TINY_CONFIG = dataclasses.replace(ABLATION_CONFIG, n_simulations=2, episodes_per_iteration=3, gradient_steps=2, batch_size=8)
+TINY = dict(total_timesteps=36, n_items=6, config=TINY_CONFIG)
 
 
 @pytest.mark.parametrize(
@@ -115,14 +118,64 @@ def test_recorder_matches_the_games_played(tmp_path):
         ({"percentiles": [75, "75"]}, "distinct"),
         ({"percentiles": [120]}, "percentile"),
         ({"total_timesteps": 0}, "total_timesteps"),
-        ({"n_simulations": 1.5}, "n_simulations"),
         ({"dim": 4}, "dim"),
-        ({"learning_rate": 0.0}, "learning_rate"),
+        ({"config": {"learning_rate": 0.0}}, "learning_rate"),
+        ({"config": {"learning_rate": lambda progress: 1e-3}}, "learning_rate"),
+        ({"config": {"temperature": lambda t: 1.0}}, "temperature must be a number"),
+        ({"config": {"n_simulations": 2, "c_puct": 2.0}, "dim": 4}, "dim"),
+        ({"config": {"n_simulations": 2}.items()}, "config must be an R2ZeroConfig"),
     ],
 )
 def test_bad_arguments_raise(tmp_path, kwargs, match):
+    if isinstance(kwargs.get("config"), dict):  # the config's fields replaced
+        kwargs = {**kwargs, "config": dataclasses.replace(TINY_CONFIG, **kwargs["config"])}
     with pytest.raises(ValueError, match=match):
         run_ablation(tmp_path, **{**TINY, "percentiles": ["none"], **kwargs})
+    assert not (tmp_path / "settings.json").exists()
+
+
+def test_a_bad_setting_fails_in_the_config():
+    with pytest.raises(ValueError, match="n_simulations"):
+        dataclasses.replace(TINY_CONFIG, n_simulations=1.5)
+
+
+class _Trained(Exception):
+    """Raised instead of training: the folder's settings are written by then."""
+
+
+def _stop_training(*args, **kwargs):
+    raise _Trained
+
+
+def test_settings_json_records_the_config(tmp_path, monkeypatch):
+    """The recorded keys in their order, the config's own values, and any other field set otherwise than the
+    ablation's defaults; a folder is not resumed with another config."""
+    from sb3_r2.r2zero import R2Zero
+
+    monkeypatch.setattr(R2Zero, "learn", _stop_training)
+    with pytest.raises(_Trained):
+        run_ablation(tmp_path, percentiles=["none"], figures=False, verbose=0, **TINY)
+    settings = json.loads((tmp_path / "settings.json").read_text())
+    assert list(settings) == [
+        "total_timesteps",
+        "n_simulations",
+        "episodes_per_iteration",
+        "seed",
+        "dim",
+        "n_items",
+        "reward_buffer_size",
+        "replay_games",
+        "batch_size",
+        "gradient_steps",
+        "learning_rate",
+    ]
+    assert settings["n_simulations"] == 2 and settings["batch_size"] == 8 and settings["learning_rate"] == 1e-3
+    other = dataclasses.replace(TINY_CONFIG, c_puct=2.0)
+    with pytest.raises(ValueError, match="other settings.*c_puct"):
+        run_ablation(tmp_path, percentiles=["none"], figures=False, verbose=0, **{**TINY, "config": other})
+    with pytest.raises(_Trained):
+        run_ablation(tmp_path / "b", percentiles=["none"], figures=False, verbose=0, **{**TINY, "config": other})
+    assert json.loads((tmp_path / "b" / "settings.json").read_text())["c_puct"] == 2.0
 
 
 def test_other_settings_in_same_folder_refused(tmp_path):

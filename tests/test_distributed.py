@@ -223,9 +223,8 @@ def test_checkpoint_callback_during_distributed_training(reference):
 
 def test_old_model_files_load_without_worker_settings(tmp_path):
     model = tiny(0)
-    for name in ("n_workers", "ray_address", "async_selfplay", "max_policy_lag"):
-        delattr(model, name)  # as a file written before these settings existed
-    model.save(tmp_path / "old.zip")
+    # as a file written before these settings existed
+    model.save(tmp_path / "old.zip", exclude=["n_workers", "ray_address", "async_selfplay", "max_policy_lag"])
     loaded = R2Zero.load(tmp_path / "old.zip", device="cpu")
     assert (loaded.n_workers, loaded.ray_address, loaded.async_selfplay, loaded.max_policy_lag) == (0, None, False, 1)
 

@@ -55,3 +55,37 @@ def test_r2zero_stores_the_search_settings():
     model = R2Zero("SetPolicy", None, device="cpu", _init_setup_model=False, search="gumbel", max_considered_actions=4)
     assert (model.search, model.max_considered_actions, model.gumbel_scale) == ("gumbel", 4, 1.0)
     assert check_setting("percentile", None) is None and check_setting("n_threads", None) is None
+
+
+def test_the_settings_are_read_only_properties_of_the_model_config():
+    model = R2Zero("SetPolicy", "sb3_r2:BinPack2D-v0", n_simulations=7, c_puct=2, n_threads=None, device="cpu")
+    assert isinstance(model.config, R2ZeroConfig)
+    for name in R2ZeroConfig.names():
+        assert getattr(model, name) == getattr(model.config, name), name
+        assert name == "learning_rate" or name not in vars(model), name  # one copy: the config's
+    assert model.n_simulations == 7 and model.c_puct == 2.0 and isinstance(model.c_puct, float)
+    with pytest.raises(AttributeError):
+        model.n_simulations = 8
+    model.config.n_simulations = 9  # a copy: the model's settings do not change
+    assert model.n_simulations == 7
+
+
+@pytest.mark.parametrize("overrides", [{}, {"n_workers": 2, "n_threads": None}])
+def test_saving_writes_each_setting_as_its_own_key_and_loading_reads_them(tmp_path, overrides):
+    import json
+    import zipfile
+
+    model = R2Zero("SetPolicy", "sb3_r2:BinPack2D-v0", n_simulations=7, percentile=None, gumbel_scale=0.5, device="cpu")
+    model.save(tmp_path / "m.zip")
+    with zipfile.ZipFile(tmp_path / "m.zip") as z:
+        data = json.loads(z.read("data"))
+    assert "_config" not in data
+    assert {name: data[name] for name in R2ZeroConfig.names()} == model.config.as_dict()
+    loaded = R2Zero.load(tmp_path / "m.zip", device="cpu", **overrides)
+    assert loaded.config.as_dict() == {**model.config.as_dict(), **overrides}
+    assert loaded.reward_buffer.percentile is None  # the model was built from the loaded settings
+    loaded.save(tmp_path / "again.zip")
+    with zipfile.ZipFile(tmp_path / "again.zip") as z:
+        again = json.loads(z.read("data"))
+    assert set(again) == set(data)
+    assert {k: again[k] for k in R2ZeroConfig.names()} == {k: data[k] for k in R2ZeroConfig.names()} | overrides

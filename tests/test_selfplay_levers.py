@@ -319,9 +319,8 @@ LEVERS = ("chunk_games", "selfplay_rollout_mix", "selfplay_incumbent", "mirror_a
 
 def test_model_files_from_before_the_levers_load_with_them_off(tmp_path):
     model = tiny(3)
-    for name in (*LEVERS, "reanalyse_fraction", "reanalyse_simulations"):
-        delattr(model, name)  # as a file written before these settings existed
-    model.save(tmp_path / "old.zip")
+    # as a file written before these settings existed
+    model.save(tmp_path / "old.zip", exclude=[*LEVERS, "reanalyse_fraction", "reanalyse_simulations"])
     loaded = R2Zero.load(tmp_path / "old.zip", device="cpu")
     assert [getattr(loaded, name) for name in LEVERS] == [25, 0.0, False, False, False]
     assert (loaded.reanalyse_fraction, loaded.reanalyse_simulations) == (0.0, 8)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import signal
@@ -204,7 +205,14 @@ def test_learn_and_solve_pin_torch_threads():
         assert [r["reward"] for r in res1] == [r["reward"] for r in res2]
         th.set_num_threads(2)
         seen.clear()
-        model.n_threads = None  # torch's own setting
+        with pytest.raises(AttributeError):  # the settings are read-only properties of the model's config
+            model.n_threads = None
+        saved = io.BytesIO()
+        model.save(saved)
+        saved.seek(0)
+        model = R2Zero.load(saved, device="cpu", n_threads=None)  # torch's own setting, as load's keyword
+        assert model.n_threads is None and model.config.n_threads is None
+        model.policy.evaluate_numpy = spy
         model.solve(items[0], n_simulations=2)
         assert set(seen) == {2}
         with pytest.raises(ValueError, match="n_threads"):

@@ -19,8 +19,7 @@ from typing import Any
 from sb3_r2.common.validation import int_at_least, percentile_or_none, positive_number
 from sb3_r2.search.mcts import SEARCH_KINDS  # the tree searches of make_search
 
-__all__ = ["DEFAULTS", "SEARCH_KINDS", "UPPER_BOUNDS", "R2ZeroConfig", "check_setting", "config_fields"]
-
+__all__ = ["DEFAULTS", "SEARCH_KINDS", "UPPER_BOUNDS", "R2ZeroConfig", "R2ZeroSettings", "check_setting", "config_fields"]
 
 
 #: Largest value of each integer setting: far beyond any run (the paper's are 300 simulations, 50 games, 500 games
@@ -235,3 +234,46 @@ def check_setting(name: str, value: Any) -> Any:
 
 #: the defaults
 DEFAULTS = R2ZeroConfig()
+
+
+def _read_only(name: str) -> property:
+    def get(self: R2ZeroSettings) -> Any:
+        return getattr(self._config, name)
+
+    return property(get, doc=f"The ``{name}`` setting (read-only; :class:`R2ZeroConfig`).")
+
+
+class R2ZeroSettings:
+    """Mixed into :class:`~sb3_r2.r2zero.R2Zero`: the model keeps its :class:`R2ZeroConfig` and every setting is a
+    read-only property of it (``model.n_simulations``), except ``learning_rate``, which SB3's ``BaseAlgorithm``
+    holds (with its schedule).
+
+    Loading (SB3's ``load`` writes the file's settings and its keyword arguments, such as ``n_workers``, into the
+    instance's ``__dict__``, where the properties hide them) ends in :meth:`_adopt_loaded_settings`, and saving writes
+    the settings as the separate keys they always were (:meth:`_saved_settings`).
+    """
+
+    _config: R2ZeroConfig
+    learning_rate: Any
+
+    @property
+    def config(self) -> R2ZeroConfig:
+        """A copy of the settings (``learning_rate`` as it is now)."""
+        return dataclasses.replace(self._config, learning_rate=self.learning_rate)
+
+    def _adopt_loaded_settings(self) -> None:
+        """Move settings written into the instance's ``__dict__`` into the config, checked again."""
+        names = [name for name in R2ZeroConfig.names() if name != "learning_rate"]  # BaseAlgorithm's attribute stays
+        loaded = {name: self.__dict__.pop(name) for name in names if name in vars(self)}
+        if loaded:
+            self._config = dataclasses.replace(self._config, **loaded, learning_rate=self.learning_rate)
+
+    def _saved_settings(self) -> dict[str, Any]:
+        """The settings as a saved model's ``data`` holds them (``learning_rate`` is BaseAlgorithm's own key)."""
+        return {name: getattr(self._config, name) for name in R2ZeroConfig.names() if name != "learning_rate"}
+
+
+for _name in R2ZeroConfig.names():
+    if _name != "learning_rate":
+        setattr(R2ZeroSettings, _name, _read_only(_name))
+del _name

@@ -142,7 +142,9 @@ class R2ZeroPersistence:
         """The body of ``R2Zero.save`` (which stays on the class, so that ``super(R2Zero, model).save`` is still
         SB3's own save, without the plain description)."""
         self._reward_buffer_state = _json_ready(self.reward_buffer.get_state())
-        data = self.__dict__.copy()
+        data: dict[str, Any] = {}
+        for key, value in self.__dict__.items():  # the config's settings as the keys of their own they always were
+            data.update(self._saved_settings() if key == "_config" else {key: value})
         excluded = set(exclude or []).union(self._excluded_save_params())
         if include is not None:
             excluded = excluded.difference(include)

@@ -35,7 +35,7 @@ from sb3_r2.common.random_state import torch_threads
 from sb3_r2.common.ranked_reward import RankedRewardBuffer
 from sb3_r2.common.ranked_reward_checks import RankedRewardWatch
 from sb3_r2.r2zero.attention import AttentionSetPolicy
-from sb3_r2.r2zero.config import DEFAULTS, R2ZeroConfig, config_fields
+from sb3_r2.r2zero.config import DEFAULTS, R2ZeroConfig, R2ZeroSettings, config_fields
 from sb3_r2.r2zero.game_replay import GameReplay
 from sb3_r2.r2zero.lever_plumbing import R2ZeroLevers
 from sb3_r2.r2zero.model_info import trained_on_from_env
@@ -62,7 +62,9 @@ def _check_single_env(env: Any) -> None:
         )
 
 
-class R2Zero(R2ZeroSelfPlay, R2ZeroLevers, R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorithm):
+class R2Zero(
+    R2ZeroSettings, R2ZeroSelfPlay, R2ZeroLevers, R2ZeroSearchPlumbing, R2ZeroPersistence, R2ZeroSolving, BaseAlgorithm
+):
     """Ranked Reward (R2) self-play with MCTS (Laterre et al. 2018, Algorithm 1).
 
     :param policy: ``"SetPolicy"`` (the paper's network, sec. 4.2, the default everywhere), ``"AttentionSetPolicy"``
@@ -156,6 +158,10 @@ class R2Zero(R2ZeroSelfPlay, R2ZeroLevers, R2ZeroSearchPlumbing, R2ZeroPersisten
     :param device: ``"auto"`` (CUDA if present), ``"cpu"`` or ``"cuda"``.
     :param _init_setup_model: build the network at construction (``load`` passes ``False``).
 
+    The settings above but ``learning_rate`` (SB3's attribute) are read-only properties of the model's
+    :class:`~sb3_r2.r2zero.config.R2ZeroConfig` (:attr:`config`, :class:`~sb3_r2.r2zero.config.R2ZeroSettings`);
+    ``R2Zero.load(path, n_workers=...)`` sets one on loading.
+
     :ivar trained_on: what the env generates, ``{"problem", "dim", "n_items", "side"}`` (``None`` where the env
         does not say; :mod:`sb3_r2.r2zero.model_info`), saved with the model; read by the shipped models' choice.
     """
@@ -232,9 +238,7 @@ class R2Zero(R2ZeroSelfPlay, R2ZeroLevers, R2ZeroSearchPlumbing, R2ZeroPersisten
             raise ValueError("self_competition ranks each game as +1 or -1: it needs a percentile (not Rank-Free)")
         if config.selfplay_incumbent and config.n_workers > 0:
             raise ValueError("selfplay_incumbent is in-process only (n_workers=0): workers do not return incumbents")
-        for name, value in config.as_dict().items():
-            if name != "learning_rate":  # BaseAlgorithm holds it (and its schedule)
-                setattr(self, name, value)
+        self._config = config  # the settings' read-only properties read it (R2ZeroSettings)
         # what the model is trained on (sb3_r2.r2zero.model_info), saved with it: the shipped models' catalogue reads it
         self.trained_on: dict[str, Any] = trained_on_from_env(self.env if env is not None else None)
         # the TSP env's terminal reward kind ("length" or "nn_ratio"): ranked thresholds are in its units, so solve's
@@ -259,6 +263,7 @@ class R2Zero(R2ZeroSelfPlay, R2ZeroLevers, R2ZeroSearchPlumbing, R2ZeroPersisten
 
     # ------------------------------------------------------------------ set-up
     def _setup_model(self) -> None:
+        self._adopt_loaded_settings()  # SB3's load has just written the file's settings into __dict__
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs)

@@ -20,13 +20,21 @@ and ``summary.csv`` (per setting and 10-iteration block, mean and std over seeds
 ``--quick`` runs a tiny version (seconds) to check the pipeline; its curves mean nothing.
 """
 
-from sb3_r2.experiments.ablation.command import add_arguments, run, run_ablation, run_ablation_seeds, seed_folder
+from sb3_r2.experiments.ablation.command import (
+    ABLATION_CONFIG,
+    add_arguments,
+    run,
+    run_ablation,
+    run_ablation_seeds,
+    seed_folder,
+)
 from sb3_r2.experiments.ablation.curves import parse_percentile, read_curves, read_summary
 from sb3_r2.experiments.ablation.plots import plot_learning_curves, plot_learning_curves_seeds, plot_reward_proportions
 from sb3_r2.experiments.ablation.recorder import REWARD_BINS, GameRewardRecorder, reward_shares, setting_label
 from sb3_r2.experiments.ablation.summary import summarize_seeds, summary_markdown
 
 __all__ = [
+    "ABLATION_CONFIG",
     "REWARD_BINS",
     "GameRewardRecorder",
     "add_arguments",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -20,13 +21,34 @@ from sb3_r2.experiments.ablation.recorder import GameRewardRecorder, setting_lab
 from sb3_r2.experiments.ablation.summary import _mean_shares, _pm, summarize_seeds, summary_markdown
 from sb3_r2.experiments.argtypes import non_negative_int, percentile_or_none, positive_int
 from sb3_r2.r2zero import R2Zero
-from sb3_r2.r2zero.config import DEFAULTS, check_setting
+from sb3_r2.r2zero.config import DEFAULTS, R2ZeroConfig
 
-__all__ = ["add_arguments", "run", "run_ablation", "run_ablation_seeds", "seed_folder"]
+__all__ = ["ABLATION_CONFIG", "add_arguments", "run", "run_ablation", "run_ablation_seeds", "seed_folder"]
 
+#: The R2Zero settings of the ablation: the paper's (sec. 5, :data:`~sb3_r2.r2zero.config.DEFAULTS`) but 32
+#: simulations per move (300 in the paper) and torch's thread count (``sb3-r2 ablation --threads`` sets it); each
+#: setting replaces its ``percentile``, and ``n_parallel_games`` is at most the games of an iteration.
+ABLATION_CONFIG = dataclasses.replace(DEFAULTS, n_simulations=32, n_threads=None)
+
+#: The keys of a run's ``settings.json``, in their order: the run's own and the config's that it always records
+#: (a config field set otherwise than in :data:`ABLATION_CONFIG` is recorded after them).
+_SETTINGS_KEYS = (
+    "total_timesteps",
+    "n_simulations",
+    "episodes_per_iteration",
+    "seed",
+    "dim",
+    "n_items",
+    "reward_buffer_size",
+    "replay_games",
+    "batch_size",
+    "gradient_steps",
+    "learning_rate",
+)
 
 #: Quick pipeline check: 2 iterations of 4 games, 4 simulations per move, 5 gradient steps.
-QUICK = dict(total_timesteps=80, n_simulations=4, episodes_per_iteration=4, gradient_steps=5, batch_size=16)
+QUICK_TIMESTEPS = 80
+QUICK = dataclasses.replace(ABLATION_CONFIG, n_simulations=4, episodes_per_iteration=4, gradient_steps=5, batch_size=16)
 
 
 def _non_empty_distinct(parsed: list, given: Sequence, name: str, what: str) -> list:
@@ -42,38 +64,28 @@ def _check_percentiles(percentiles: Sequence[float | str | None]) -> list[float 
     return _non_empty_distinct([parse_percentile(p) for p in percentiles], percentiles, "percentiles", "setting")
 
 
-def _settings(
-    *,
-    total_timesteps: int,
-    n_simulations: int,
-    episodes_per_iteration: int,
-    seed: int,
-    dim: int,
-    n_items: int,
-    reward_buffer_size: int,
-    replay_games: int,
-    batch_size: int,
-    gradient_steps: int,
-    learning_rate: float,
-) -> dict[str, Any]:
+def _settings(*, total_timesteps: int, seed: int, dim: int, n_items: int, config: R2ZeroConfig) -> dict[str, Any]:
     """The validated ``settings.json`` of one run (one seed)."""
     if dim not in (2, 3):
         raise ValueError(f"dim must be 2 or 3, got {dim!r}")
-    settings = {
+    if not isinstance(config, R2ZeroConfig):
+        raise ValueError(f"config must be an R2ZeroConfig, got {type(config).__name__}")
+    if callable(config.learning_rate) or not config.learning_rate > 0:
+        raise ValueError(f"learning_rate must be a positive number, got {config.learning_rate!r}")
+    own = {
         "total_timesteps": int_at_least(total_timesteps, 1, "total_timesteps"),
-        "n_simulations": check_setting("n_simulations", n_simulations),
-        "episodes_per_iteration": check_setting("episodes_per_iteration", episodes_per_iteration),
         "seed": int_at_least(seed, 0, "seed"),
         "dim": dim,
         "n_items": int_at_least(n_items, 1, "n_items"),
-        "reward_buffer_size": check_setting("reward_buffer_size", reward_buffer_size),
-        "replay_games": check_setting("replay_games", replay_games),
-        "batch_size": check_setting("batch_size", batch_size),
-        "gradient_steps": check_setting("gradient_steps", gradient_steps),
-        "learning_rate": float(learning_rate),
     }
-    if not settings["learning_rate"] > 0:
-        raise ValueError(f"learning_rate must be positive, got {learning_rate!r}")
+    settings = {k: own[k] if k in own else getattr(config, k) for k in _SETTINGS_KEYS}
+    settings["learning_rate"] = float(config.learning_rate)
+    # the percentile is each setting's own; any other departure from the ablation's settings is recorded too
+    other = config.as_dict().items()
+    settings.update({k: v for k, v in other if k not in settings and k != "percentile" and v != getattr(ABLATION_CONFIG, k)})
+    odd = next((k for k, v in settings.items() if callable(v)), None)
+    if odd is not None:
+        raise ValueError(f"{odd} must be a number for the ablation (settings.json records it), got a function")
     return settings
 
 
@@ -100,38 +112,28 @@ def run_ablation(
     *,
     percentiles: Sequence[float | str | None] = (None, 50, 75, 90),
     total_timesteps: int = 20_000,
-    n_simulations: int = 32,
-    episodes_per_iteration: int = DEFAULTS.episodes_per_iteration,
     seed: int = 0,
     dim: int = 2,
     n_items: int = 10,
-    reward_buffer_size: int = DEFAULTS.reward_buffer_size,
-    replay_games: int = DEFAULTS.replay_games,
-    batch_size: int = DEFAULTS.batch_size,
-    gradient_steps: int = DEFAULTS.gradient_steps,
-    learning_rate: float = DEFAULTS.learning_rate,
+    config: R2ZeroConfig = ABLATION_CONFIG,
     figures: bool = True,
     verbose: int = 1,
 ) -> dict[str, list[dict[str, Any]]]:
     """Train R2Zero once per percentile (sec. 5.1) and write the curves and fig. 2-3 under ``out_dir``.
 
     Every setting starts from the same seed (same network initialisation and instance stream) and differs
-    only in ``percentile``; the other parameters are those of :class:`~sb3_r2.r2zero.R2Zero` (defaults:
-    sec. 5, except ``n_simulations``, 300 in the paper, and the budget).
+    only in ``percentile``; the other parameters are ``config``'s (:data:`ABLATION_CONFIG`: sec. 5, except
+    ``n_simulations``, 300 in the paper, and the budget).
 
     :param out_dir: output folder (created).
     :param percentiles: settings; ``None`` or ``"none"`` is Rank-Free.
     :param total_timesteps: moves per setting (whole iterations of ``episodes_per_iteration * n_items``).
-    :param n_simulations: MCTS simulations per move.
-    :param episodes_per_iteration: games per iteration (sec. 5: 50).
     :param seed: seed of every setting.
     :param dim: 2 (the paper's fig. 3) or 3.
     :param n_items: items per instance (the paper: 10).
-    :param reward_buffer_size: ranked-reward buffer (sec. 5: 250).
-    :param replay_games: games in the replay ``D`` (sec. 5: 500).
-    :param batch_size: mini-batch size (sec. 5: 32).
-    :param gradient_steps: Adam steps per iteration (sec. 5: 50).
-    :param learning_rate: Adam learning rate.
+    :param config: R2Zero's settings (its ``percentile`` is replaced by each setting's; its ``learning_rate`` must be a
+        positive number); ``settings.json`` records those of :data:`_SETTINGS_KEYS` and any other that differs from
+        :data:`ABLATION_CONFIG`.
     :param figures: write the two PNGs (needs matplotlib).
     :param verbose: 1 prints progress.
     :return: ``{label: rows}`` per setting, in the order given.
@@ -140,19 +142,7 @@ def run_ablation(
     import gymnasium as gym
 
     pcts = _check_percentiles(percentiles)
-    settings = _settings(
-        total_timesteps=total_timesteps,
-        n_simulations=n_simulations,
-        episodes_per_iteration=episodes_per_iteration,
-        seed=seed,
-        dim=dim,
-        n_items=n_items,
-        reward_buffer_size=reward_buffer_size,
-        replay_games=replay_games,
-        batch_size=batch_size,
-        gradient_steps=gradient_steps,
-        learning_rate=learning_rate,
-    )
+    settings = _settings(total_timesteps=total_timesteps, seed=seed, dim=dim, n_items=n_items, config=config)
     out = Path(out_dir)
     _claim_folder(out, settings)
 
@@ -168,22 +158,10 @@ def run_ablation(
         if verbose:
             print(f"{label}: training {settings['total_timesteps']} moves", flush=True)
         env = gym.make(f"sb3_r2:BinPack{dim}D-v0", n_items=settings["n_items"])
-        model = R2Zero(
-            "SetPolicy",
-            env,
-            learning_rate=settings["learning_rate"],
-            episodes_per_iteration=settings["episodes_per_iteration"],
-            reward_buffer_size=settings["reward_buffer_size"],
-            percentile=pct,
-            n_simulations=settings["n_simulations"],
-            replay_games=settings["replay_games"],
-            batch_size=settings["batch_size"],
-            gradient_steps=settings["gradient_steps"],
-            n_parallel_games=min(50, settings["episodes_per_iteration"]),
-            seed=settings["seed"],
-            device="cpu",
-            n_threads=None,  # sb3-r2 ablation --threads set torch's count: keep it
+        run_config = dataclasses.replace(
+            config, percentile=pct, n_parallel_games=min(config.n_parallel_games, config.episodes_per_iteration)
         )
+        model = R2Zero("SetPolicy", env, **run_config.as_dict(), seed=settings["seed"], device="cpu")
         recorder = GameRewardRecorder(verbose=verbose)
         model.learn(settings["total_timesteps"], callback=recorder, log_interval=0)
         env.close()
@@ -239,8 +217,8 @@ def run_ablation_seeds(
     :param block: iterations per block of the summary (the last block may be shorter).
     :param figures: write the PNGs, per seed and aggregate (needs matplotlib).
     :param verbose: 1 prints progress.
-    :param kwargs: the other parameters of :func:`run_ablation` (``total_timesteps``, ``n_simulations``,
-        ``episodes_per_iteration``, ``dim``, ``n_items``, ...), the same for every seed.
+    :param kwargs: the other parameters of :func:`run_ablation` (``total_timesteps``, ``dim``, ``n_items``,
+        ``config``), the same for every seed.
     :return: ``({seed: {label: rows}}, summary rows)``.
     :raises ValueError: bad arguments, or a folder holds a run with other settings.
     """
@@ -249,7 +227,8 @@ def run_ablation_seeds(
     seed_list = _check_seeds(seeds)
     _check_percentiles(percentiles)
     block = int_at_least(block, 1, "block")
-    per_seed = {s: _settings(seed=s, **_with_defaults(kwargs)) for s in seed_list}
+    run_kwargs = _with_defaults(kwargs)
+    per_seed = {s: _settings(seed=s, **run_kwargs) for s in seed_list}
     root = Path(out_dir)
     shared = {k: v for k, v in per_seed[seed_list[0]].items() if k != "seed"}
     shared["layout"] = "seed_{seed}"
@@ -265,7 +244,9 @@ def run_ablation_seeds(
     for s in seed_list:
         if verbose:
             print(f"seed {s} -> {seed_folder(root, s)}", flush=True)
-        runs[s] = run_ablation(seed_folder(root, s), percentiles=percentiles, figures=figures, verbose=verbose, **per_seed[s])
+        runs[s] = run_ablation(
+            seed_folder(root, s), percentiles=percentiles, seed=s, figures=figures, verbose=verbose, **run_kwargs
+        )
     summary = summarize_seeds(runs, block=block)
     _write_csv(root / "summary.csv", summary, _SUMMARY_COLUMNS)
     (root / "summary.md").write_text(summary_markdown(runs, summary, shared))
@@ -332,11 +313,12 @@ def run(args: argparse.Namespace) -> int:
     th.set_num_threads(args.threads)
     kwargs: dict[str, Any] = dict(
         total_timesteps=args.total_timesteps,
-        n_simulations=args.simulations,
-        episodes_per_iteration=args.episodes_per_iteration,
+        config=dataclasses.replace(
+            ABLATION_CONFIG, n_simulations=args.simulations, episodes_per_iteration=args.episodes_per_iteration
+        ),
     )
     if args.quick:
-        kwargs.update(QUICK)
+        kwargs.update(total_timesteps=QUICK_TIMESTEPS, config=QUICK)
     t0 = time.perf_counter()
     common = dict(dim=args.dim, n_items=args.n_items, figures=not args.no_figures, **kwargs)
     if args.seeds is not None:
