@@ -170,17 +170,30 @@ def test_save_load_round_trip(tmp_path):
         bare.learn(10)
 
 
-def test_determinism_same_seed():
-    runs = []
-    for _ in range(2):
-        model = tiny(n_simulations=6)
-        model.learn(48)
-        runs.append(model)
+def _seeded(env_id: str, env_kwargs: dict, seed: int = 0, **kwargs) -> R2Zero:
+    model = R2Zero("SetPolicy", gym.make(env_id, **env_kwargs), **{"seed": seed, "device": "cpu", **TINY, **kwargs})
+    model.learn(48)
+    return model
+
+
+@pytest.mark.parametrize(
+    ("env_id", "env_kwargs", "kwargs"),
+    [
+        ("sb3_r2:BinPack2D-v0", {"n_items": 4}, {"n_simulations": 6}),
+        ("sb3_r2:BinPack3D-v0", {"n_items": 4, "side": 10}, {"mirror_augment": True, "reanalyse_fraction": 0.5}),
+        ("sb3_r2:TSP-v0", {"n_cities": 5}, {"search": "gumbel"}),
+    ],
+)
+def test_determinism_same_seed(env_id, env_kwargs, kwargs):
+    """Same seed, same parameters, ranked-reward buffer and replay (benchmarks/training_fingerprint.py pins the same
+    across code changes)."""
+    runs = [_seeded(env_id, env_kwargs, **kwargs) for _ in range(2)]
     for p1, p2 in zip(runs[0].policy.parameters(), runs[1].policy.parameters()):
         assert th.equal(p1, p2)
     np.testing.assert_array_equal(runs[0].reward_buffer.values, runs[1].reward_buffer.values)
-    other = tiny(n_simulations=6, seed=1)
-    other.learn(48)
+    for a, b in zip(runs[0].replay_buffer.flat(), runs[1].replay_buffer.flat()):
+        assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    other = _seeded(env_id, env_kwargs, seed=1, **kwargs)
     assert not np.array_equal(other.reward_buffer.values, runs[0].reward_buffer.values)
 
 
