@@ -15,7 +15,7 @@ import sb3_r2
 import sb3_r2.envs
 
 ROOT = Path(sb3_r2.__file__).parent
-LIBRARY = ("sb3_r2.r2zero", "sb3_r2.common", "sb3_r2.search", "sb3_r2.baselines")
+LIBRARY = ("sb3_r2.r2zero", "sb3_r2.common", "sb3_r2.search", "sb3_r2.problems", "sb3_r2.baselines")
 ENVS = Path(sb3_r2.envs.__file__).parent
 BENCHMARKS = ROOT.parent / "benchmarks"
 #: the one file allowed over the size limit: the CP-SAT model is one long formulation
@@ -60,6 +60,25 @@ def test_the_algorithm_does_not_import_the_method_registry():
     offenders = {
         str(path.relative_to(ROOT)): sorted(n for n in _imports(path) if n.startswith("sb3_r2.baselines"))
         for path in (ROOT / "r2zero").rglob("*.py")
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+def test_the_algorithm_imports_no_env_module():
+    """``sb3_r2.r2zero`` knows no problem: what it must not know is in the problem adapters (``sb3_r2.problems``)."""
+    offenders = {
+        str(path.relative_to(ROOT)): sorted(n for n in _imports(path) if n == "sb3_r2.envs" or n.startswith("sb3_r2.envs."))
+        for path in (ROOT / "r2zero").rglob("*.py")
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+def test_the_envs_do_not_import_the_adapters_or_the_algorithm():
+    """The adapters stand on the envs, the algorithm on the adapters: no arrow back down."""
+    above = ("sb3_r2.problems", "sb3_r2.r2zero", "sb3_r2.search", "sb3_r2.baselines", "sb3_r2.experiments")
+    offenders = {
+        str(path.relative_to(ENVS)): sorted(n for n in _imports(path) if n.startswith(above))
+        for path in ENVS.rglob("*.py")
     }
     assert {k: v for k, v in offenders.items() if v} == {}
 

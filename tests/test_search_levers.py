@@ -15,8 +15,8 @@ from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.instances import InstanceSet
 from sb3_r2.experiments.cli import main
+from sb3_r2.problems.binpack import replay_actions
 from sb3_r2.r2zero.inference import load_model
-from sb3_r2.r2zero.levers import replay_actions
 from sb3_r2.search.leaf_mixing import mixed_evaluator
 
 

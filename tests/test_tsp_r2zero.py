@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from sb3_r2.envs.tsp import TSPEnv, check_tour, generate_coords, tour_length
+from sb3_r2.problems import space_problem
 from sb3_r2.r2zero import R2Zero
 from sb3_r2.r2zero.inference import greedy_tour, load_model
-from sb3_r2.r2zero.problems import space_problem
 
 SMALL = dict(policy_kwargs={"embed_dim": 32, "head_dim": 32}, n_parallel_games=20, batch_size=64, seed=0)
 

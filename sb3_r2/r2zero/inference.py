@@ -3,8 +3,8 @@
 :func:`default_model_path` picks, among the models shipped in ``sb3_r2/models/`` (``binpack*.zip`` trained by
 R2Zero, ``supervised*.zip`` by the supervised baseline of appendix B), the one nearest to the instances
 (:func:`sb3_r2.r2zero.shipped.nearest_model`: dimension, then items, then side); :func:`load_model` reads a model
-once per process and file version; :func:`greedy_packing` plays the network's masked argmax at every move
-(appendix C's "network without MCTS").
+once per process and file version; :func:`greedy_packing` and :func:`greedy_tour` (the problem adapters',
+:mod:`sb3_r2.problems`) play the network's masked argmax at every move (appendix C's "network without MCTS").
 """
 
 from __future__ import annotations
@@ -13,13 +13,10 @@ import functools
 import importlib.resources
 from pathlib import Path
 
-import numpy as np
-import torch as th
-
-from sb3_r2.common.episodes import play
 from sb3_r2.common.files import check_input_file
-from sb3_r2.envs.binpack import BinPackEnv
-from sb3_r2.r2zero.problems import space_problem
+from sb3_r2.problems import space_problem
+from sb3_r2.problems.binpack import check_dim, greedy_packing
+from sb3_r2.problems.tsp import greedy_tour
 from sb3_r2.r2zero.r2zero import R2Zero
 from sb3_r2.r2zero.shipped import MODEL_KINDS, nearest_model
 
@@ -97,57 +94,6 @@ def load_model(
     trained = space_problem(m.observation_space)["problem"]
     if trained is not None and trained != problem:
         raise ValueError(f"model {path} was trained on {trained}, not {problem}")
-    if problem != "binpack":
-        return m
-    f = m.observation_space["actions"].shape[1]
-    if f != 3 * dim + 4:
-        raise ValueError(f"model {path} is for {(f - 4) // 3}D instances, not {dim}D")
+    if problem == "binpack":
+        check_dim(m.observation_space, dim, f"model {path}")
     return m
-
-
-@th.no_grad()
-def greedy_packing(model, items: np.ndarray, dim: int, *, support: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
-    """Play the network's masked argmax at every move.
-
-    The network reads any number of candidates, so the env keeps its own default candidate cap for
-    ``len(items)`` (not the model's ``K``).
-
-    :return: ``(positions, sizes, reward)``.
-    """
-    items = np.asarray(items)
-    env = BinPackEnv.sized_for(dim, len(items), support=support)
-    policy = model.policy
-    device = next(policy.net.parameters()).device
-    key = getattr(policy, "item_key", None)
-
-    @th.no_grad()
-    def choose(obs: dict[str, np.ndarray]) -> int:
-        m = int(obs["action_mask"].sum())  # the env packs the legal candidates first
-        actions = th.as_tensor(obs["actions"][None, :m], device=device)
-        items = None if key is None else th.as_tensor(obs[key][None], device=device)
-        logits, _ = policy.forward_candidates(actions, th.ones((1, m), dtype=th.bool, device=device), items)
-        return int(logits[0].argmax())
-
-    return play(env, items, choose)
-
-
-@th.no_grad()
-def greedy_tour(model, coords: np.ndarray) -> tuple[np.ndarray, float]:
-    """Play the network's masked argmax at every move of a TSP episode.
-
-    :return: ``(tour (n,) int64 from city 0, length)``.
-    """
-    from sb3_r2.envs.tsp import TSPEnv
-
-    env = TSPEnv(n_cities=len(coords))
-    obs, _ = env.reset(options={"coords": coords})
-    policy = model.policy
-    device = next(policy.net.parameters()).device
-    item_key = getattr(policy, "item_key", None)  # an attention policy reads the cities too
-    done, info = False, {}
-    while not done:
-        actions, mask = (th.as_tensor(obs[key][None], device=device) for key in ("actions", "action_mask"))
-        cities = None if item_key is None else th.as_tensor(obs[item_key][None], device=device)
-        logits, _ = policy.forward_candidates(actions, mask, cities)
-        obs, _, done, _, info = env.step(int(logits[0].argmax()))
-    return np.asarray(info["tour"], np.int64), float(info["length"])

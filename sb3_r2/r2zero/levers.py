@@ -6,44 +6,19 @@
 * **roll-out mixing** (Silver et al. 2016): leaf values ``(1 - lambda) v + lambda z`` with a roll-out policy passed in
   (:mod:`sb3_r2.search.leaf_mixing`; bin packing's are :mod:`sb3_r2.baselines.rollouts`).
 
-This module turns a finished :class:`~sb3_r2.search.game_driver.GameRecord` into the answer, and recovers the action
-path of an incumbent found in a tree by replaying its placements in the env.
+This module turns a finished :class:`~sb3_r2.search.game_driver.GameRecord` into the answer, with the action path of an
+incumbent found in a tree recovered by replaying its placements in the env (the bin-packing adapter's
+:func:`~sb3_r2.problems.binpack.replay_actions`).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
+from sb3_r2.problems.binpack import replay_actions
 from sb3_r2.search.game_driver import GameRecord
 
 __all__ = ["answer", "replay_actions"]
-
-
-def replay_actions(env: Any, start: Any, final: Any) -> list[int] | None:
-    """The env actions that lead from state ``start`` to the complete state ``final`` of a
-    :class:`~sb3_r2.envs.binpack.BinPackEnv` (its placements, step by step, among each state's candidates).
-
-    :return: the actions, or ``None`` when a placement is not a candidate of the env (not a path of this env);
-        ``env`` is left at the last state reached.
-    """
-    env.set_state(start)
-    inst = final.inst
-    steps = np.argsort(np.where(final.order < 0, len(final.order), final.order), kind="stable")
-    actions: list[int] = []
-    for it in steps[start.t : final.t]:
-        s = env.get_state()
-        hit = np.flatnonzero(
-            (inst.o_item[s.cand_row] == it)
-            & np.all(inst.o_size[s.cand_row] == final.size[it], axis=1)
-            & np.all(s.cand_pos == final.pos[it], axis=1)
-        )
-        if not len(hit):
-            return None
-        env.step(int(hit[0]))
-        actions.append(int(hit[0]))
-    return actions
 
 
 def answer(game: GameRecord, *, env: Any, start: Any, rollout: Any = None) -> dict[str, Any]:

@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from sb3_r2.problems.binpack import is_binpack_env
+
 __all__ = [
     "check_trained_on",
     "describe",
@@ -94,10 +96,9 @@ def trained_on_from_env(env: Any) -> dict[str, Any]:
     if hasattr(env, "envs") and len(getattr(env, "envs", ())) >= 1:  # a DummyVecEnv
         env = env.envs[0]
     base = getattr(env, "unwrapped", env)
-    from sb3_r2.envs.binpack import BinPackEnv  # here: the metadata of another problem's env needs no bin packing
-
+    binpack = is_binpack_env(base)
     problem = getattr(base, "problem", None)
-    if problem is None and isinstance(base, BinPackEnv):
+    if problem is None and binpack:
         problem = "binpack"
     out = {
         "problem": problem if isinstance(problem, str) else None,
@@ -108,11 +109,11 @@ def trained_on_from_env(env: Any) -> dict[str, Any]:
     instances = getattr(base, "_instances", None)
     family = {"name": getattr(base, "generator", "cut"), "edge_min": getattr(base, "edge_min", None)}
     family["edge_max"] = getattr(base, "edge_max", None)
-    if isinstance(base, BinPackEnv) and instances is not None:
+    if binpack and instances is not None:
         sides = {instance_side(items) for items in instances.items}
         out["side"] = sides.pop() if len(sides) == 1 else None
         family = instances.generator or {"name": "cut"}
-    if isinstance(base, BinPackEnv) and family.get("name", "cut") != "cut":
+    if binpack and family.get("name", "cut") != "cut":
         out.update(generator=family["name"], edge_min=family.get("edge_min"), edge_max=family.get("edge_max"))
         if family["name"] == "uniform":
             out["side"] = None  # nothing was cut from a square/cube

@@ -15,10 +15,9 @@ import numpy as np
 import torch as th
 
 from sb3_r2.common.random_state import torch_threads
-from sb3_r2.r2zero.array_inputs import tsp_states
+from sb3_r2.problems import array_starts
 from sb3_r2.r2zero.config import check_setting
 from sb3_r2.r2zero.levers import answer
-from sb3_r2.r2zero.problems import space_problem
 from sb3_r2.search.game_driver import GameRecord, play_games
 from sb3_r2.search.leaf_mixing import Rollout, check_mix, mixed_evaluator
 from sb3_r2.search.mcts import as_simulator
@@ -135,8 +134,6 @@ class R2ZeroSolving:
             )
 
     def _solve(self, env_or_items: Any, *, states, n_simulations, c_puct, n_parallel, support, search, m, levers) -> Any:
-        from sb3_r2.envs.binpack import BinPackEnv, default_max_candidates  # local: algorithm importable without envs
-
         def play(sim: Any, states: list[Any]) -> list[dict[str, Any]]:
             tree_search = self._make_search(sim, len(states), c_puct=c_puct, search=search, max_considered_actions=m)
             rollout = None
@@ -175,36 +172,12 @@ class R2ZeroSolving:
         item_sets = [np.asarray(env_or_items)] if single else [np.asarray(x) for x in env_or_items]
         if not item_sets:
             return []
-        if space_problem(self.observation_space)["problem"] == "tsp":  # coordinate arrays
-            env, starts, finish = tsp_states(item_sets, reward=getattr(self, "env_reward", "length"))
-            out = play_blocks(env, starts)
-            for res in out:
-                finish(res)
-            return out[0] if single else out
-        dim = item_sets[0].shape[1]
-        k, f = self.observation_space["actions"].shape
-        if "item_features" not in self.observation_space.spaces or f not in (10, 13):  # 3 * dim + 4, dim 2 or 3
-            raise ValueError(
-                "solve(items) builds a bin-packing env, but this model was not trained on bin packing: pass an env "
-                "of its own task, reset to the instance, instead (model.solve(env))"
-            )
-        if f != 3 * dim + 4:
-            raise ValueError(f"this model was trained on {(f - 4) // 3}D instances, got {dim}D items")
-        n_items = max(len(x) for x in item_sets)
-        # never prune harder than the env's default for this size: a 10-item model's K would cut large sets
-        env = BinPackEnv.sized_for(
-            dim, n_items, support=support, max_candidates=max(k, default_max_candidates(dim, n_items))
-        )
-        states = []
-        for items in item_sets:
-            env.reset(options={"items": items})
-            states.append(env.get_state())
-        out = play_blocks(env, states)
+        # the problem's adapter: the arrays' env and start states, the model's width checks, each result's answer
+        reward = getattr(self, "env_reward", "length")
+        env, starts, finish = array_starts(self.observation_space, item_sets, support=support, reward=reward)
+        out = play_blocks(env, starts)
         for res in out:
-            state = res.pop("state")
-            if state is not None:  # a roll-out answer carries its packing
-                env.set_state(state)
-                res["positions"], res["sizes"] = env.packing()
+            finish(env, res)
         return out[0] if single else out
 
 

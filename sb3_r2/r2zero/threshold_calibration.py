@@ -18,28 +18,9 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
+from sb3_r2.problems.tsp import greedy_returns
 
 __all__ = ["calibrate_threshold", "greedy_returns"]
-
-
-def greedy_returns(model: Any, n_cities: int, n_games: int, *, seed: int) -> np.ndarray:
-    """The returns (the model's env reward) of the network's greedy tours on ``n_games`` instances drawn as
-    ``TSPEnv(n_cities).reset(seed=seed + k)`` draws them, ``(n_games,)`` float64."""
-    from sb3_r2.common.random_state import torch_threads
-    from sb3_r2.envs.tsp import TSPEnv
-    from sb3_r2.r2zero.inference import greedy_tour
-
-    env = TSPEnv(n_cities=n_cities, reward=getattr(model, "env_reward", "length"))
-    out = np.empty(n_games)
-    # the model's threads (1 by default): batch-1 forwards on torch's default thread pool spin on a shared machine
-    # (1.6 against 0.05 CPU s per TSP-20 game of the attention policy, 2 threads against 1, load average about 18)
-    with torch_threads(getattr(model, "n_threads", 1)):
-        for k in range(n_games):
-            env.reset(seed=seed + k)
-            _, length = greedy_tour(model, env.coords.copy())
-            out[k] = env._terminal_reward(env.get_state().inst, length)
-    return out
 
 
 def calibrate_threshold(model: Any, n_cities: int, *, seed: int = 0x7459) -> float:
