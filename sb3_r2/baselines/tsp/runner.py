@@ -14,6 +14,7 @@ import numpy as np
 
 from sb3_r2.baselines import SolveOptions, get_method, method_defaults
 from sb3_r2.common.files import check_writable
+from sb3_r2.common.locking import exclusive_lock
 from sb3_r2.envs.tsp.instances import TSPInstanceSet, TSPSolution, save_tsp_solutions
 from sb3_r2.envs.tsp.tours import check_tour, tour_length
 
@@ -67,11 +68,18 @@ def solve_tsp_to_file(
     path: str | os.PathLike, instances: TSPInstanceSet, method: str, opts: SolveOptions, *, progress: bool = False
 ) -> list[TSPSolution]:
     """Solve ``instances`` and write the solutions file ``path`` (checked writable before anything is solved; every
-    tour is checked against its instance again as it is written)."""
+    tour is checked against its instance again as it is written). As bin packing's
+    :func:`~sb3_r2.baselines.runner.solve_to_file`, the run holds an exclusive lock on ``path``
+    (:func:`~sb3_r2.common.locking.exclusive_lock`, ``path.lock``) from before the first tour to the written file: a
+    second run on the same ``path`` is refused at once.
+
+    :raises ~sb3_r2.common.locking.OutputInUseError: when another run holds ``path``'s lock (one line naming it).
+    """
     get_method(method, "tsp")
     check_writable(path)
-    sols = solve_tsp_instances(instances, method, opts, progress=progress)
-    save_tsp_solutions(path, method, sols, instances, settings=method_settings(method, opts))
+    with exclusive_lock(path, owner=f"solving {len(instances)} TSP instances with {method}"):
+        sols = solve_tsp_instances(instances, method, opts, progress=progress)
+        save_tsp_solutions(path, method, sols, instances, settings=method_settings(method, opts))
     return sols
 
 
