@@ -28,17 +28,18 @@ bin packing"), adapted to an open bin whose cost ``C`` is minimised and to gravi
 ``1 - LEGO_SHARE`` of it, so that the Lego floor has the rest (within a time limit the floor is dropped
 if it does not finish in time). When the time runs out during the first start, the items not yet placed
 go on the floor in a row beyond the bin (``extra["timed_out"]``), so even a huge instance ends on time
-with a feasible packing. A progress bar on stderr counts the items of each start when
-``opts.extra["progress"]`` is true, and by default on a terminal for :data:`PROGRESS_MIN_ITEMS` items or
-more. Move generation and the point update are numba kernels (cached on disk, like the env's), which
-made beam search about 7x faster than the numpy version it replaced.
+with a feasible packing. Progress on stderr counts the items of each start and of the Lego floor when
+``opts.extra["progress"]`` is true (a bar), and by default for :data:`PROGRESS_MIN_ITEMS` items or more: a bar on a
+terminal, elsewhere a line every :data:`~sb3_r2.common.progress.PROGRESS_EVERY_S` seconds. Move generation and the
+point update are numba kernels (cached on disk, like the env's), which made beam search about 7x faster than the
+numpy version it replaced; from :data:`GRID_MIN_PLACED` placed items, a move is checked only against the items near
+its footprint (a grid over the floor), with the same moves.
 
 ``ep-cpsat`` hands the ``ep`` packing to CP-SAT as a hint and an upper bound.
 """
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -47,14 +48,13 @@ import numba as nb
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions, SolveResult
-from sb3_r2.baselines.lego import lego_pack
+from sb3_r2.baselines.lego import PROGRESS_MIN_ITEMS, lego_pack
+from sb3_r2.common.progress import item_progress
 from sb3_r2.envs.geometry import bin_cost, check_item_sides, orientations, packing_cost
 
 __all__ = ["DEFAULT_CPSAT_TIME_LIMIT", "PROGRESS_MIN_ITEMS", "ep_pack", "item_orders", "solve", "solve_ep_cpsat"]
 
 DEFAULT_CPSAT_TIME_LIMIT = 10.0
-#: instances of this many items or more show a progress bar by default (on a terminal)
-PROGRESS_MIN_ITEMS = 2000
 #: share of ``opts.time_limit`` kept for the Lego floor
 LEGO_SHARE = 0.1
 
@@ -482,7 +482,8 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     :param dim: 2 or 3 (the last axis is vertical in both).
     :param opts: ``starts``, ``beam``, ``seed``, ``support``, ``time_limit`` (default: none) are read;
         ``extra["lego"] = False`` leaves the Lego candidate out, ``extra["progress"]`` True/False shows or
-        hides the progress bar (default: on a terminal from :data:`PROGRESS_MIN_ITEMS` items).
+        hides the progress bar (default: from :data:`PROGRESS_MIN_ITEMS` items, a bar on a terminal and a line
+        every :data:`~sb3_r2.common.progress.PROGRESS_EVERY_S` seconds elsewhere).
     :return: the packing; ``extra`` holds ``start`` (index of the winning order, ``-1`` for Lego),
         ``starts_run`` and, when the time limit cut the first start short, ``timed_out``.
     :raises ValueError: a bad item array, or a side above ``MAX_ITEM_SIDE``.
@@ -500,11 +501,8 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     show = opts.extra.get("progress")
     bar = None
     if show or (show is None and len(items) >= PROGRESS_MIN_ITEMS):
-        from tqdm import tqdm
-
-        # disable=None: only on a terminal, unless asked for explicitly
-        quiet = None if show is None else False
-        bar = tqdm(total=len(items), desc="ep", unit="item", file=sys.stderr, leave=False, disable=quiet)
+        # a bar on a terminal (or wherever, when asked for); off one, a line every PROGRESS_EVERY_S seconds
+        bar = item_progress(len(items), "ep", "item", show=show)
     try:
         for k, order in enumerate(item_orders(items, max(1, opts.starts), opts.seed)):
             if bar is not None:
@@ -534,7 +532,7 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     assert best is not None
     # a first start cut short means a huge instance, whose Lego set-up alone would overrun the limit
     if opts.extra.get("lego", True) and not cut and (deadline is None or time.perf_counter() < deadline):
-        lego = lego_pack(items, dim, support=opts.support, deadline=deadline)
+        lego = lego_pack(items, dim, support=opts.support, deadline=deadline, show=show)
         if lego is not None:
             c = packing_cost(*lego)
             if c < best[0]:

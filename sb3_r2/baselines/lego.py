@@ -14,11 +14,15 @@ import time
 
 import numpy as np
 
-from sb3_r2.baselines import SolveOptions, SolveResult, play
+from sb3_r2.baselines import SolveOptions, SolveResult
+from sb3_r2.common.progress import item_progress
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.geometry import bin_cost, from_internal
 
-__all__ = ["lego_action", "lego_pack", "solve"]
+__all__ = ["PROGRESS_MIN_ITEMS", "lego_action", "lego_pack", "solve"]
+
+#: instances of this many items or more show progress by default (as ``ep``'s)
+PROGRESS_MIN_ITEMS = 2000
 
 
 def lego_action(env: BinPackEnv) -> int:
@@ -45,21 +49,36 @@ def lego_action(env: BinPackEnv) -> int:
 
 
 def lego_pack(
-    items: np.ndarray, dim: int, *, support: bool = True, deadline: float | None = None
+    items: np.ndarray, dim: int, *, support: bool = True, deadline: float | None = None, show: bool | None = None
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """The Lego packing ``(positions, sizes)`` of ``items``, or ``None`` once ``deadline`` (a
-    ``time.perf_counter()`` value, checked between moves) has passed."""
+    ``time.perf_counter()`` value, checked between moves) has passed.
+
+    :param show: progress on stderr, counting the items placed: True a bar, False none, None (the default) from
+        :data:`PROGRESS_MIN_ITEMS` items a bar on a terminal and a line every
+        :data:`~sb3_r2.common.progress.PROGRESS_EVERY_S` seconds elsewhere.
+    """
     env = BinPackEnv.sized_for(dim, len(items), support=support, max_candidates=100_000)
     env.reset(options={"items": items})
+    bar = None
+    if show or (show is None and len(items) >= PROGRESS_MIN_ITEMS):
+        bar = item_progress(len(items), "lego", "item", show=show)
     done = False
-    while not done:
-        if deadline is not None and time.perf_counter() > deadline:
-            return None
-        _, _, done, _, _ = env.step(lego_action(env))
+    try:
+        while not done:
+            if deadline is not None and time.perf_counter() > deadline:
+                return None
+            _, _, done, _, _ = env.step(lego_action(env))
+            if bar is not None:
+                bar.update()
+    finally:
+        if bar is not None:
+            bar.close()
     return env.packing()
 
 
 def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
-    env = BinPackEnv.sized_for(dim, len(items), support=opts.support, max_candidates=100_000)
-    pos, size, _ = play(env, items, lambda obs: lego_action(env))
-    return SolveResult(pos, size)
+    """The Lego packing of ``items`` (``opts.support``; ``opts.extra["progress"]`` as ``show`` of :func:`lego_pack`)."""
+    packed = lego_pack(items, dim, support=opts.support, show=opts.extra.get("progress"))
+    assert packed is not None  # no deadline
+    return SolveResult(*packed)
