@@ -38,6 +38,7 @@ from sb3_r2.envs.partial_solutions import append_solution, open_appended_solutio
 __all__ = [
     "MODEL_METHODS",
     "describe_model_choice",
+    "finishing",
     "instances_size",
     "model_path",
     "model_sha256",
@@ -60,6 +61,8 @@ MODEL_METHODS: dict[str, dict[str, str]] = {
 
 #: the signals received in the innermost :func:`recording_interrupts` block (``None`` outside one)
 _received: list[int] | None = None
+#: whether that block is finishing (:func:`finishing`): its signals are recorded, not raised
+_finishing = False
 
 
 @contextlib.contextmanager
@@ -71,13 +74,19 @@ def recording_interrupts() -> Iterator[list[int]]:
 
     A KeyboardInterrupt raised inside a ctypes callback (llvmlite's, while numba compiles) cannot propagate: Python
     prints it as "Exception ignored" and goes on. That print is suppressed here, and :func:`stop_if_interrupted`
-    (called after each solved instance) raises it again."""
-    global _received
+    (called after each solved instance) raises it again.
+
+    From :func:`finishing` on, a signal is only recorded: the block's last writes complete, and its caller finds the
+    signal in the list. A block that ends without an exception has its files complete: in the ``sb3-r2`` process
+    the signals are then ignored until it exits (:func:`~sb3_r2.common.interrupts.restore_handlers`), so that a
+    SIGTERM during the summary line or the interpreter's shutdown does not kill it with status 143."""
+    global _received, _finishing
     got: list[int] = []
 
     def handler(signum: int, frame: object) -> None:
         got.append(signum)
-        raise KeyboardInterrupt
+        if not _finishing:
+            raise KeyboardInterrupt
 
     previous_hook = sys.unraisablehook
 
@@ -93,16 +102,28 @@ def recording_interrupts() -> Iterator[list[int]]:
         yield got
         return
     outer, _received, sys.unraisablehook = _received, got, unraisable
+    outer_finishing, _finishing = _finishing, False
+    finished = False
     try:
         yield got
+        finished = True
     finally:
-        restore_handlers(before, stopped=bool(got))
-        _received, sys.unraisablehook = outer, previous_hook
+        restore_handlers(before, stopped=bool(got), finished=finished)
+        _received, _finishing, sys.unraisablehook = outer, outer_finishing, previous_hook
+
+
+def finishing() -> None:
+    """Say that the innermost :func:`recording_interrupts` block has done its work but for its last, short writes:
+    from here to the block's end a signal is recorded but raises nothing, so the writes complete and a run whose
+    files are then whole is not reported as interrupted. No effect outside such a block."""
+    global _finishing
+    if _received is not None:
+        _finishing = True
 
 
 def stop_if_interrupted() -> None:
     """Raise the KeyboardInterrupt of a signal :func:`recording_interrupts` recorded but that was swallowed."""
-    if _received:
+    if _received and not _finishing:
         raise KeyboardInterrupt
 
 
@@ -465,6 +486,7 @@ def _solve_to_file_locked(
             ):
                 have[s.id] = s
         sols = [have[iid] for iid in instances.ids]
+        finishing()  # a signal from here waits for the file and the partial file's removal: both are quick
         save_solutions(path, instances.dim, method, sols)
     except BaseException:
         if not held and not appending:  # only the header: nothing to resume, so nothing is left behind

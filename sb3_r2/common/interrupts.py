@@ -5,14 +5,20 @@ A command stopped by SIGINT or SIGTERM prints its one line and returns ``128 + s
 default handlers then would let a second Ctrl-C during the interpreter's shutdown (torch and numba take a
 moment) kill it with a traceback and status -2. So there the signals stay ignored; called in-process (tests,
 a notebook), the previous handlers come back as usual.
+
+The same holds once a command has written all its files (``finished``): a SIGTERM then, during its summary line or
+the interpreter's shutdown, would kill the process with status 143 and no word, as if the run had failed although its
+files are whole. A command whose files are complete exits 0 whatever signal comes after that; one that arrives during
+its last, short writes is only noted (``solve`` and ``train`` say so in a line), and those writes complete.
 """
 
 from __future__ import annotations
 
+import os
 import signal
 from typing import Any
 
-__all__ = ["STOP_SIGNALS", "mark_command_process", "restore_handlers"]
+__all__ = ["STOP_SIGNALS", "late_signal_line", "mark_command_process", "restore_handlers"]
 
 #: the signals a command stops on: Ctrl-C, and ``kill``'s default
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -26,8 +32,14 @@ def mark_command_process() -> None:
     _command_process = True
 
 
-def restore_handlers(previous: dict[int, Any], *, stopped: bool) -> None:
-    """Put back the ``previous`` handlers, or, in the command's process after a signal ``stopped`` it, ignore the
-    signals until it exits."""
+def restore_handlers(previous: dict[int, Any], *, stopped: bool, finished: bool = False) -> None:
+    """Put back the ``previous`` handlers, or, in the command's process after a signal ``stopped`` it or once its
+    files are complete (``finished``), ignore the signals until it exits."""
     for sig, handler in previous.items():
-        signal.signal(sig, signal.SIG_IGN if stopped and _command_process else handler)
+        signal.signal(sig, signal.SIG_IGN if (stopped or finished) and _command_process else handler)
+
+
+def late_signal_line(command: str, signum: int, written: str | os.PathLike) -> str:
+    """The line of a command that a signal reached during its last writes, which completed: ``"sb3-r2 solve: SIGTERM
+    came once the work was done; wrote o.json whole"`` (the command then exits 0)."""
+    return f"sb3-r2 {command}: {signal.Signals(signum).name} came once the work was done; wrote {os.fspath(written)} whole"

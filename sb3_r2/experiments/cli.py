@@ -41,7 +41,7 @@ from sb3_r2.baselines.runner import (
 )
 from sb3_r2.common.disk_space import DiskFullError, disk_full_message, is_disk_full
 from sb3_r2.common.files import check_writable
-from sb3_r2.common.interrupts import STOP_SIGNALS, mark_command_process
+from sb3_r2.common.interrupts import STOP_SIGNALS, late_signal_line, mark_command_process
 from sb3_r2.common.workers import check_jobs, cpu_count
 from sb3_r2.envs.generator import GENERATORS, check_generator, generate_set
 from sb3_r2.envs.instances import (
@@ -332,6 +332,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
                 line = "no instance was solved, nothing was written"
             print(f"sb3-r2 solve: interrupted; {line}", file=sys.stderr)
             return 128 + (interrupted[0] if interrupted else signal.SIGINT)
+    if interrupted:  # it came while the finished solutions were written: they were, whole, so the run succeeded
+        print(late_signal_line("solve", interrupted[0], args.out), file=sys.stderr)
     rewards = np.array([score(s) for s in sols])
     used = np.array([utilisation(s) for s in sols])  # from the placements: meaningful where C* cannot be reached
     secs = np.array([s.seconds for s in sols])

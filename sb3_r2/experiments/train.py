@@ -9,10 +9,10 @@ Nothing of an interrupted run is lost. After every iteration (``--checkpoint-eve
 ``D`` and a progress record go to ``NAME.ckpt/`` next to ``--save NAME.zip``, each file written whole
 (temporary file, then rename); ``--resume NAME.ckpt`` continues from there exactly as the uninterrupted run
 would (same network after the same iterations), even after ``kill -9``. Ctrl-C (SIGINT) and SIGTERM stop at
-the next move and save the model as it is (exit 130 and 143); the checkpoint stays for ``--resume``. A
-second signal stops training at once, but waits for the model while it is being saved, and one during the
-process's exit does not change its status. A run that ends normally writes ``--save`` and removes its
-checkpoint (only the files it wrote there). Every output path is checked before training (:mod:`.train_outputs`).
+the next move and save the model as it is (exit 130 and 143); the checkpoint stays for ``--resume``. A second
+signal stops training at once, but waits for the model while it is being saved. One after training (in the final
+save, a line says so, or the exit) stops nothing: exit 0, the files whole. A run that ends normally writes ``--save``
+and removes its checkpoint (only the files it wrote there). Every output path is checked first (:mod:`.train_outputs`).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from typing import Any
 
 from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
 from sb3_r2.common.files import check_writable, check_writable_folder
-from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
+from sb3_r2.common.interrupts import STOP_SIGNALS, late_signal_line, restore_handlers
 from sb3_r2.experiments.argtypes import ARG_TYPES, non_negative_float, non_negative_int, positive_int
 from sb3_r2.experiments.train_env import (
     DEFAULT_ENV,
@@ -174,6 +174,7 @@ class _StopOnSignal:
     def __init__(self) -> None:
         self.received: int | None = None
         self.saving = False
+        self.finished = False  # the run's files are complete: the sb3-r2 process then ignores the signals
         self._deferred = False
         self._previous: dict[int, Any] = {}
 
@@ -193,7 +194,7 @@ class _StopOnSignal:
 
     def __exit__(self, *exc: Any) -> None:
         # straight from this handler to the next one: no moment with Python's default handler in between
-        restore_handlers(self._previous, stopped=self.received is not None)
+        restore_handlers(self._previous, stopped=self.received is not None, finished=self.finished and exc[0] is None)
         self._previous.clear()
 
     @property
@@ -483,9 +484,11 @@ def run(args: argparse.Namespace) -> int:
         if not stopped_before_save:
             calibrate_tsp_threshold(model, env, args.n_items, args.tsp_threshold)
         save_final(model, save, replay_path, reserves=reserves, full=full, checkpoint=checkpoint)
-        if stop.received is not None and not stopped_before_save:
-            print(f"sb3-r2 train: interrupted ({signal.Signals(stop.received).name}) while saving the model")
-        status = (0 if stop.received is None else stop.exit_status) or int(full is not None)
+        late = stop.received is not None and not stopped_before_save  # it stopped nothing: the files it waited for are whole
+        if late:
+            print(late_signal_line("train", stop.received, save))
+        status = (0 if stop.received is None or late else stop.exit_status) or int(full is not None)
+        stop.finished = status == 0
         resumed_own = resume_ckpt and Path(args.resume).resolve() == ckpt_dir.resolve()
         if status == 0 and (args.checkpoint_every or resumed_own):
             checkpoint.remove()  # the run is complete: the model (and --save-replay) hold its final state

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions, get_method, method_defaults
+from sb3_r2.baselines.runner import finishing
 from sb3_r2.common.files import check_writable
 from sb3_r2.common.locking import exclusive_lock
 from sb3_r2.envs.tsp.instances import TSPInstanceSet, TSPSolution, save_tsp_solutions
@@ -79,6 +80,7 @@ def solve_tsp_to_file(
     check_writable(path)
     with exclusive_lock(path, owner=f"solving {len(instances)} TSP instances with {method}"):
         sols = solve_tsp_instances(instances, method, opts, progress=progress)
+        finishing()  # in a recording_interrupts block, a signal from here waits for the (quick) write
         save_tsp_solutions(path, method, sols, instances, settings=method_settings(method, opts))
     return sols
 
