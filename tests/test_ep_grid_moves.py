@@ -1,4 +1,4 @@
-"""The extreme-point moves found through a grid over the floor (:func:`_moves_grid_kernel`, used from
+"""The extreme-point moves found through a grid over the floor (:mod:`sb3_r2.baselines.ep_grid`, used from
 :data:`GRID_MIN_PLACED` placed items) are those of the plain scan over every placed item (:func:`_moves_kernel`), in
 the same order, so ``ep`` packs every instance as it did before the grid."""
 
@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from sb3_r2.baselines import SolveOptions
 from sb3_r2.baselines import extreme_points as xp
+from sb3_r2.baselines.ep_grid import grid_moves_kernel
 from sb3_r2.envs.generator import check_generator, generate_set
 from sb3_r2.envs.geometry import orientations
 
@@ -37,7 +38,7 @@ def boxes_and_points(draw):
 @given(case=boxes_and_points())
 def test_grid_kernel_gives_the_plain_kernels_moves_in_its_order(case):
     lo, hi, eps, orient, support = case
-    assert _same(xp._moves_grid_kernel(lo, hi, eps, orient, support), xp._moves_kernel(lo, hi, eps, orient, support))
+    assert _same(grid_moves_kernel(lo, hi, eps, orient, support), xp._moves_kernel(lo, hi, eps, orient, support))
 
 
 def _instance(dim: int, n: int, side: int, seed: int) -> np.ndarray:
