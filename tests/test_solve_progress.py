@@ -58,10 +58,40 @@ def test_a_solve_shorter_than_the_interval_prints_nothing(capsys, small_threshol
     assert capsys.readouterr().err == ""
 
 
-def test_small_instances_show_nothing_by_default(monkeypatch, capsys):
+def test_on_a_terminal_small_instances_show_no_bar(monkeypatch, capsys):
     monkeypatch.setattr(progress, "PROGRESS_EVERY_S", 0.0)
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
     xp.solve(_items(3, 12), 3, SolveOptions())
+    lego.solve(_items(3, 12), 3, SolveOptions())
     assert capsys.readouterr().err == ""
+
+
+def test_off_a_terminal_a_long_solve_of_any_size_prints_lines(monkeypatch, capsys):
+    # a few hundred items can take minutes (lego is about n^3.5), so the lines do not wait for PROGRESS_MIN_ITEMS
+    monkeypatch.setattr(progress, "PROGRESS_EVERY_S", 0.0)
+    lego.solve(_items(3, 12), 3, SolveOptions())
+    lines = _lines(capsys.readouterr().err)
+    assert lines and lines[-1][1] == "lego" and int(lines[-1][2]) == 12
+
+
+@pytest.mark.parametrize(
+    ("n_items", "extra", "time_limit", "has_floor"),
+    [
+        (12, {}, None, True),
+        (12, {"lego": False}, None, False),
+        (40, {}, None, False),  # above the (patched) size: no floor without a time limit
+        (40, {"lego": True}, None, True),  # asked for
+        (40, {}, 60.0, True),  # within a time limit the floor keeps its share
+    ],
+)
+def test_no_lego_floor_for_large_instances_without_a_time_limit(monkeypatch, n_items, extra, time_limit, has_floor):
+    monkeypatch.setattr(xp, "LEGO_FLOOR_MAX_ITEMS", 20)
+    calls = []
+    real = xp.lego_pack
+    monkeypatch.setattr(xp, "lego_pack", lambda *a, **k: calls.append(1) or real(*a, **k))
+    res = xp.solve(_items(2, n_items), 2, SolveOptions(time_limit=time_limit, extra=extra))
+    assert bool(calls) is has_floor
+    assert res.extra.get("lego_skipped", False) is (n_items > 20 and not extra and time_limit is None)
 
 
 def test_on_a_terminal_it_is_the_bar_as_before(monkeypatch, capsys, small_threshold):

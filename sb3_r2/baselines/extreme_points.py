@@ -22,15 +22,19 @@ bin packing"), adapted to an open bin whose cost ``C`` is minimised and to gravi
   packing always stays in the beam (in place of the ``K``-th), so a beam is never worse than the greedy
   of the same order; without that, beams of 2 to 16 lost to it in about 1 run in 10.
 - *Lego floor.* The Lego packing of :mod:`sb3_r2.baselines.lego` is one more candidate (``extra["lego"]``,
-  default on), so ``ep`` is never worse than Lego on any instance by construction.
+  default on up to :data:`LEGO_FLOOR_MAX_ITEMS` items), so ``ep`` is never worse than Lego on those instances by
+  construction. Lego's moves are the env's full candidate set, about ``n^3.5`` in the items (250 items: 12 CPU s), so
+  on larger instances without a time limit the floor would never end; it is left out there
+  (``extra["lego_skipped"]``) unless ``extra["lego"]`` is True.
 
 ``opts.time_limit`` (default: none) is checked between starts and between items; the starts stop at
 ``1 - LEGO_SHARE`` of it, so that the Lego floor has the rest (within a time limit the floor is dropped
 if it does not finish in time). When the time runs out during the first start, the items not yet placed
 go on the floor in a row beyond the bin (``extra["timed_out"]``), so even a huge instance ends on time
 with a feasible packing. Progress on stderr counts the items of each start and of the Lego floor when
-``opts.extra["progress"]`` is true (a bar), and by default for :data:`PROGRESS_MIN_ITEMS` items or more: a bar on a
-terminal, elsewhere a line every :data:`~sb3_r2.common.progress.PROGRESS_EVERY_S` seconds. Move generation and the
+``opts.extra["progress"]`` is true (a bar), and by default a bar on a terminal for :data:`PROGRESS_MIN_ITEMS` items
+or more, and elsewhere, whatever the size, a line every :data:`~sb3_r2.common.progress.PROGRESS_EVERY_S` seconds
+(a solve shorter than that prints nothing). Move generation and the
 point update are numba kernels (cached on disk, like the env's), which made beam search about 7x faster than the
 numpy version it replaced; from :data:`GRID_MIN_PLACED` placed items, a move is checked only against the items near
 its footprint (a grid over the floor), with the same moves.
@@ -50,14 +54,24 @@ import numpy as np
 from sb3_r2.baselines import SolveOptions, SolveResult
 from sb3_r2.baselines.ep_grid import grid_moves_kernel
 from sb3_r2.baselines.lego import PROGRESS_MIN_ITEMS, lego_pack
-from sb3_r2.common.progress import item_progress
+from sb3_r2.common.progress import item_progress, show_progress
 from sb3_r2.envs.geometry import bin_cost, check_item_sides, orientations, packing_cost
 
-__all__ = ["DEFAULT_CPSAT_TIME_LIMIT", "PROGRESS_MIN_ITEMS", "ep_pack", "item_orders", "solve", "solve_ep_cpsat"]
+__all__ = [
+    "DEFAULT_CPSAT_TIME_LIMIT",
+    "LEGO_FLOOR_MAX_ITEMS",
+    "PROGRESS_MIN_ITEMS",
+    "ep_pack",
+    "item_orders",
+    "solve",
+    "solve_ep_cpsat",
+]
 
 DEFAULT_CPSAT_TIME_LIMIT = 10.0
 #: share of ``opts.time_limit`` kept for the Lego floor
 LEGO_SHARE = 0.1
+#: without a time limit, instances of more items than this get no Lego floor unless ``extra["lego"]`` asks for it
+LEGO_FLOOR_MAX_ITEMS = 300
 
 
 @dataclass(frozen=True)
@@ -361,11 +375,13 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     :param items: item dimensions, shape ``(N, dim)``.
     :param dim: 2 or 3 (the last axis is vertical in both).
     :param opts: ``starts``, ``beam``, ``seed``, ``support``, ``time_limit`` (default: none) are read;
-        ``extra["lego"] = False`` leaves the Lego candidate out, ``extra["progress"]`` True/False shows or
-        hides the progress bar (default: from :data:`PROGRESS_MIN_ITEMS` items, a bar on a terminal and a line
-        every :data:`~sb3_r2.common.progress.PROGRESS_EVERY_S` seconds elsewhere).
+        ``extra["lego"]`` False leaves the Lego candidate out and True keeps it at any size (default: kept within
+        a time limit, and without one up to :data:`LEGO_FLOOR_MAX_ITEMS` items), ``extra["progress"]`` True/False
+        shows or hides the progress bar (default: a bar on a terminal from :data:`PROGRESS_MIN_ITEMS` items, and
+        elsewhere a line every :data:`~sb3_r2.common.progress.PROGRESS_EVERY_S` seconds).
     :return: the packing; ``extra`` holds ``start`` (index of the winning order, ``-1`` for Lego),
-        ``starts_run`` and, when the time limit cut the first start short, ``timed_out``.
+        ``starts_run``, when the time limit cut the first start short ``timed_out``, and ``lego_skipped`` when the
+        size left the Lego floor out.
     :raises ValueError: a bad item array, or a side above ``MAX_ITEM_SIDE``.
     """
     t0 = time.perf_counter()
@@ -380,8 +396,7 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     cut: list[bool] = []
     show = opts.extra.get("progress")
     bar = None
-    if show or (show is None and len(items) >= PROGRESS_MIN_ITEMS):
-        # a bar on a terminal (or wherever, when asked for); off one, a line every PROGRESS_EVERY_S seconds
+    if show_progress(show, len(items), PROGRESS_MIN_ITEMS):
         bar = item_progress(len(items), "ep", "item", show=show)
     try:
         for k, order in enumerate(item_orders(items, max(1, opts.starts), opts.seed)):
@@ -411,7 +426,9 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
             bar.close()
     assert best is not None
     # a first start cut short means a huge instance, whose Lego set-up alone would overrun the limit
-    if opts.extra.get("lego", True) and not cut and (deadline is None or time.perf_counter() < deadline):
+    want_lego = opts.extra.get("lego")
+    skipped = want_lego is None and deadline is None and len(items) > LEGO_FLOOR_MAX_ITEMS
+    if want_lego is not False and not skipped and not cut and (deadline is None or time.perf_counter() < deadline):
         lego = lego_pack(items, dim, support=opts.support, deadline=deadline, show=show)
         if lego is not None:
             c = packing_cost(*lego)
@@ -420,6 +437,8 @@ def solve(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     extra = {"start": best[1], "starts_run": runs}
     if cut:
         extra["timed_out"] = True
+    if skipped:
+        extra["lego_skipped"] = True
     return SolveResult(best[2], best[3], extra)
 
 

@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions, SolveResult
-from sb3_r2.common.progress import item_progress
+from sb3_r2.common.progress import item_progress, show_progress
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.geometry import bin_cost, from_internal
 
@@ -55,13 +55,13 @@ def lego_pack(
     ``time.perf_counter()`` value, checked between moves) has passed.
 
     :param show: progress on stderr, counting the items placed: True a bar, False none, None (the default) from
-        :data:`PROGRESS_MIN_ITEMS` items a bar on a terminal and a line every
-        :data:`~sb3_r2.common.progress.PROGRESS_EVERY_S` seconds elsewhere.
+        :data:`PROGRESS_MIN_ITEMS` items a bar on a terminal, and elsewhere at any size a line every
+        :data:`~sb3_r2.common.progress.PROGRESS_EVERY_S` seconds.
     """
     env = BinPackEnv.sized_for(dim, len(items), support=support, max_candidates=100_000)
     env.reset(options={"items": items})
     bar = None
-    if show or (show is None and len(items) >= PROGRESS_MIN_ITEMS):
+    if show_progress(show, len(items), PROGRESS_MIN_ITEMS):
         bar = item_progress(len(items), "lego", "item", show=show)
     done = False
     try:

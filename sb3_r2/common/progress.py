@@ -12,7 +12,7 @@ import sys
 import time
 from typing import Any
 
-__all__ = ["PROGRESS_EVERY_S", "LineProgress", "item_progress"]
+__all__ = ["PROGRESS_EVERY_S", "LineProgress", "item_progress", "show_progress"]
 
 #: seconds between two lines of :class:`LineProgress`
 PROGRESS_EVERY_S = 30.0
@@ -50,6 +50,15 @@ class LineProgress:
     def close(self) -> None:
         if self._printed:
             self._line()
+
+
+def show_progress(show: bool | None, total: int, min_total: int) -> bool:
+    """Whether a solve of ``total`` steps shows progress: as asked (``show`` True/False), else a bar on a terminal from
+    ``min_total`` steps, and off a terminal always, since :class:`LineProgress` prints nothing in a solve shorter
+    than :data:`PROGRESS_EVERY_S` and a long one of a few hundred items is otherwise silent for minutes."""
+    if show is not None:
+        return bool(show)
+    return total >= min_total or not sys.stderr.isatty()
 
 
 def item_progress(total: int, desc: str, unit: str, *, show: bool | None) -> Any:
