@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import pkgutil
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -106,3 +107,159 @@ def test_no_file_over_the_size_limit():
     files.update({f"benchmarks/{p.relative_to(BENCHMARKS)}": p for p in BENCHMARKS.rglob("*.py")})  # none when installed
     sizes = {k: len(p.read_text(encoding="utf-8").splitlines()) for k, p in files.items()}
     assert {k: n for k, n in sizes.items() if n > MAX_LINES and k not in LONG_FILES} == {}
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _project_modules() -> dict[str, Path]:
+    return {_module_name(p): p for p in ROOT.rglob("*.py")}
+
+
+@pytest.mark.parametrize("below", ["sb3_r2.baselines", "sb3_r2.envs"])
+def test_the_search_never_imports_the_problems(below):
+    """The search knows no problem: roll-outs and envs come in as objects from the caller that knows them."""
+    offenders = {
+        str(path.relative_to(ROOT)): sorted(n for n in _imports(path) if n == below or n.startswith(below + "."))
+        for path in (ROOT / "search").rglob("*.py")
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+#: the modules whose strings may name project modules: registries of lazily imported entries (a method whose
+#: optional dependency is missing fails only when asked for; a sub-command loads torch only when run)
+REGISTRY_MODULES = {
+    "__init__.py",
+    "baselines/__init__.py",
+    "baselines/tsp/__init__.py",
+    "experiments/cli.py",
+    "zoo/cli.py",
+}
+_MODULE_STRING = re.compile(r"^sb3_r2\.\w+(\.\w+)*(:\w+)?$")
+
+
+def _module_strings(path: Path) -> list[str]:
+    """The string constants of ``path`` (docstrings aside) that name a project module, ``"sb3_r2.x.y"`` or
+    ``"sb3_r2.x.y:attr"``: what ``importlib.import_module`` (or gym's ``"module:Env"`` ids) would import."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    docstrings = {
+        id(node.body[0].value)
+        for node in ast.walk(tree)
+        if isinstance(node, (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))
+        and node.body
+        and isinstance(node.body[0], ast.Expr)
+        and isinstance(node.body[0].value, ast.Constant)
+    }
+    return [
+        node.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant)
+        and isinstance(node.value, str)
+        and id(node) not in docstrings
+        and _MODULE_STRING.match(node.value)
+    ]
+
+
+def test_only_registry_modules_name_project_modules_in_strings():
+    """An import by string is an arrow no import test sees: only the registries hold them."""
+    offenders = {
+        str(p.relative_to(ROOT)): _module_strings(p)
+        for p in ROOT.rglob("*.py")
+        if str(p.relative_to(ROOT)) not in REGISTRY_MODULES
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+@pytest.mark.parametrize(
+    ("source", "found"),
+    [
+        ('import importlib\nimportlib.import_module("sb3_r2.baselines.ep_rollout")\n', ["sb3_r2.baselines.ep_rollout"]),
+        ('ROUTE = {"ep": "sb3_r2.baselines.ep_rollout:EpRollout"}\n', ["sb3_r2.baselines.ep_rollout:EpRollout"]),
+        ("def f():\n    \"\"\"Uses sb3_r2.envs.binpack.\"\"\"\n    return 'sb3_r2.envs.binpack'\n", ["sb3_r2.envs.binpack"]),
+        ('"""See sb3_r2.search.mcts."""\nX = "sb3_r2"\nY = "sb3_r2.search is here"\n', []),
+    ],
+)
+def test_module_strings_are_found(tmp_path, source, found):
+    path = tmp_path / "m.py"
+    path.write_text(source, encoding="utf-8")
+    assert _module_strings(path) == found
+
+
+def _import_graph(*, top_level_only: bool) -> dict[str, set[str]]:
+    modules = _project_modules()
+    graph = {}
+    for name, path in modules.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        nodes = tree.body if top_level_only else list(ast.walk(tree))
+        named: set[str] = set()
+        for node in nodes:
+            if isinstance(node, ast.Import):
+                named.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                named.add(node.module)
+                named.update(f"{node.module}.{a.name}" for a in node.names)
+        graph[name] = {m for m in named if m in modules and m != name}
+    return graph
+
+
+def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm, iterative)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            v, children = work[-1]
+            w = next(children, None)
+            if w is not None:
+                if w not in index:
+                    index[w] = low[w] = len(index)
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(sorted(graph[w]))))
+                elif w in on_stack:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    comp.append(w)
+                    if w == v:
+                        break
+                if len(comp) > 1:
+                    out.append(sorted(comp))
+    return sorted(out)
+
+
+def test_circles_are_found():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}
+    assert _circles(graph) == [["a", "b", "c"]]
+    assert _circles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_circle_at_module_level():
+    assert _circles(_import_graph(top_level_only=True)) == []
+
+
+#: circles closed only by a function-local import, still to be taken apart (the Ray collector and the model)
+KNOWN_LOCAL_CIRCLES = [["sb3_r2.r2zero.distributed_selfplay", "sb3_r2.r2zero.r2zero", "sb3_r2.r2zero.selfplay"]]
+
+
+def test_no_import_circle_through_local_imports():
+    """Counting the imports inside functions too; a circle listed in :data:`KNOWN_LOCAL_CIRCLES` may remain."""
+    assert [c for c in _circles(_import_graph(top_level_only=False)) if c not in KNOWN_LOCAL_CIRCLES] == []

@@ -21,6 +21,7 @@ from sb3_r2.common.episodes import play
 from sb3_r2.envs.geometry import packing_utilisation
 
 __all__ = [
+    "BATCH_METHODS",
     "GUMBEL_DEFAULT_SIMULATIONS",
     "METHODS",
     "MIXED_DEFAULT_SIMULATIONS",
@@ -215,15 +216,20 @@ METHODS: dict[str, str] = {
 }
 
 
+#: the bin-packing methods that also solve many instances together, in lockstep (``SolveOptions.trees`` of them):
+#: ``solve_batch(items_list, dim, opts) -> list[SolveResult]``, the same packings as one at a time
+BATCH_METHODS: dict[str, str] = {"r2": "sb3_r2.baselines.search_methods:solve_r2_batch"}
+
 #: problem family -> its method registry
 PROBLEM_METHODS: dict[str, dict[str, str]] = {"binpack": METHODS, "tsp": TSP_METHODS}
 
 
-def get_method(name: str, problem: str = "binpack") -> Callable[..., Any]:
+def get_method(name: str, problem: str = "binpack", *, batch: bool = False) -> Callable[..., Any]:
     """The solve function registered as ``name`` for ``problem`` (``"binpack"``: ``solve(items, dim, opts)``,
     ``"tsp"``: ``solve(coords, opts)``).
 
-    :raises ValueError: unknown problem or method.
+    :param batch: the method's lockstep function of :data:`BATCH_METHODS` instead (bin packing).
+    :raises ValueError: unknown problem or method, or a method without a lockstep function.
     :raises MissingDependencyError: its optional dependency is missing.
     """
     if problem not in PROBLEM_METHODS:
@@ -231,7 +237,9 @@ def get_method(name: str, problem: str = "binpack") -> Callable[..., Any]:
     methods = PROBLEM_METHODS[problem]
     if name not in methods:
         raise ValueError(f"unknown {problem} method {name!r}; choose from {', '.join(sorted(methods))}")
-    module, func = methods[name].split(":")
+    if batch and (problem != "binpack" or name not in BATCH_METHODS):
+        raise ValueError(f"the {problem} method {name!r} solves one instance at a time")
+    module, func = (BATCH_METHODS if batch else methods)[name].split(":")
     try:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as e:

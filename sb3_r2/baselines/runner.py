@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import importlib
 import os
 import signal
 import sys
@@ -21,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_r2.baselines import METHODS, SolveOptions, get_method, method_defaults
+from sb3_r2.baselines import BATCH_METHODS, SolveOptions, get_method, method_defaults
 from sb3_r2.common.files import check_input_file, check_writable
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
 from sb3_r2.common.locking import exclusive_lock
@@ -119,16 +118,11 @@ def _solve_one(method: str, dim: int, opts: SolveOptions, iid: str, items: np.nd
     return Solution(iid, np.asarray(res.positions), np.asarray(res.sizes), reward, seconds, dict(res.extra))
 
 
-#: methods that also solve many instances together, in lockstep (``opts.trees`` of them): their batch function, in the
-#: method's module, ``solve_batch(items_list, dim, opts) -> list[SolveResult]``, giving the same packings
-_BATCH_FUNCTIONS: dict[str, str] = {"r2": "solve_r2_batch"}
-
-
 def _batch_size(method: str, opts: SolveOptions) -> int:
     trees = 1 if opts.trees is None else opts.trees
     if isinstance(trees, bool) or not isinstance(trees, (int, np.integer)) or trees < 1:
         raise ValueError(f"trees must be an integer >= 1, got {trees!r}")
-    return int(trees) if method in _BATCH_FUNCTIONS else 1
+    return int(trees) if method in BATCH_METHODS else 1
 
 
 def _solve_batch(method: str, dim: int, opts: SolveOptions, ids: list[str], items: list[np.ndarray]) -> list[Solution]:
@@ -136,9 +130,9 @@ def _solve_batch(method: str, dim: int, opts: SolveOptions, ids: list[str], item
     batch's time divided by its size (the throughput view: the instances were solved side by side)."""
     if len(items) == 1:
         return [_solve_one(method, dim, opts, ids[0], items[0])]
-    module = importlib.import_module(METHODS[method].split(":")[0])
+    solve_batch = get_method(method, batch=True)
     t0 = time.perf_counter()
-    results = getattr(module, _BATCH_FUNCTIONS[method])([np.asarray(x) for x in items], dim, opts)
+    results = solve_batch([np.asarray(x) for x in items], dim, opts)
     seconds = (time.perf_counter() - t0) / len(items)
     out = []
     for iid, it, res in zip(ids, items, results):
