@@ -22,6 +22,7 @@ from sb3_r2.r2zero.inference import greedy_packing, load_model
 from sb3_r2.r2zero.model_info import instance_side
 from sb3_r2.search.game_driver import play_games
 from sb3_r2.search.mcts import make_search, random_rollout_evaluator
+from sb3_r2.search.selection import PAPER_SEARCH
 
 __all__ = ["PLAIN_MCTS_C_PUCT", "model_for", "play_plain_mcts", "solve_mcts", "solve_r2", "solve_r2_batch", "solve_r2_net"]
 
@@ -76,7 +77,7 @@ def solve_r2_batch(items_list: list[np.ndarray], dim: int, opts: SolveOptions) -
         for k, res in zip(group, solved):
             out[k] = res
     extra = {"simulations": opts.simulations}
-    if (opts.search or model.search) != "puct":  # PUCT's solutions files stay as they were
+    if (opts.search or model.search) != PAPER_SEARCH:  # the paper's solutions files stay as they were
         extra["search"] = opts.search or model.search
     results = []
     for res in out:

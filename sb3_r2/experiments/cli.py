@@ -54,7 +54,7 @@ from sb3_r2.envs.instances import (
     save_instances,
 )
 from sb3_r2.experiments.argtypes import finite_non_negative_float, positive_int
-from sb3_r2.search.selection import SEARCH_KINDS
+from sb3_r2.search.selection import SEARCH_KINDS, SEARCH_SETTINGS
 
 __all__ = ["add_solve_options", "build_parser", "console_main", "main", "options_from_args"]
 
@@ -214,8 +214,9 @@ def _check_search_flags(args: argparse.Namespace) -> None:
         raise CliError(f"{given[0]} applies to --method r2 only (the search guided by a network), not {args.method}")
     if args.rollout is not None and args.rollout_mix == 0:
         raise CliError("--rollout needs roll-outs mixed into the leaf values: --rollout-mix above 0")
-    if args.max_considered_actions is not None and args.search == "puct":
-        raise CliError("--max-considered-actions applies to --search gumbel, not puct")
+    if args.max_considered_actions is not None and args.search is not None:
+        if "max_considered_actions" not in SEARCH_SETTINGS[args.search]:
+            raise CliError(f"--max-considered-actions applies to --search gumbel, not {args.search}")
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_r2.search.leaf_mixing import Rollout
 from sb3_r2.search.mcts import BatchedMCTS, make_search, ranked_values
 
 __all__ = ["R2ZeroSearchPlumbing"]
@@ -55,8 +56,12 @@ class R2ZeroSearchPlumbing:
         c_puct: float | None = None,
         search: str | None = None,
         max_considered_actions: int | None = None,
+        track_incumbent: bool = False,
+        rollout: Rollout | None = None,
+        rollout_mix: float = 0.0,
     ) -> BatchedMCTS:
-        """The model's search over ``n_trees`` trees; ``None`` arguments take the model's settings."""
+        """The model's search over ``n_trees`` trees, complete (:func:`~sb3_r2.search.mcts.make_search`); ``None``
+        arguments take the model's settings, ``rollout``/``rollout_mix`` mix roll-outs into the network's values."""
         return make_search(
             simulator,
             self._network_evaluator(),
@@ -71,4 +76,7 @@ class R2ZeroSearchPlumbing:
             max_considered_actions=self.max_considered_actions if max_considered_actions is None else max_considered_actions,
             gumbel_scale=self.gumbel_scale,
             rng=self._rng,
+            track_incumbent=track_incumbent,
+            rollout=rollout,
+            rollout_mix=rollout_mix,
         )

@@ -20,7 +20,7 @@ from sb3_r2.r2zero.config import check_setting
 from sb3_r2.r2zero.levers import answer
 from sb3_r2.r2zero.problems import space_problem
 from sb3_r2.search.game_driver import GameRecord, play_games
-from sb3_r2.search.leaf_mixing import Rollout, check_mix, mixed_evaluator
+from sb3_r2.search.leaf_mixing import Rollout, check_mix
 from sb3_r2.search.mcts import as_simulator
 
 __all__ = ["R2ZeroSolving"]
@@ -137,18 +137,24 @@ class R2ZeroSolving:
     def _solve(self, env_or_items: Any, *, states, n_simulations, c_puct, n_parallel, support, search, m, levers) -> Any:
         from sb3_r2.envs.binpack import BinPackEnv, default_max_candidates  # local: algorithm importable without envs
 
+        rollout = levers["rollout"] if levers["mix"] > 0 else None
+
         def play(sim: Any, states: list[Any]) -> list[dict[str, Any]]:
-            tree_search = self._make_search(sim, len(states), c_puct=c_puct, search=search, max_considered_actions=m)
-            rollout = None
-            if levers["mix"] > 0:
-                rollout = levers["rollout"]
-                net = tree_search.evaluate
-                tree_search.evaluate = mixed_evaluator(net, rollout, tree_search.terminal_value, levers["mix"])
             # the incumbent's answer replays its placements and reads its packing back from the env: bin packing only
-            if not levers["incumbent"] or not hasattr(sim, "packing"):
-                return [_result(g) for g in play_games(tree_search, sim, states, n_simulations=n_simulations).games]
-            tree_search.track_incumbent = True
+            incumbent = levers["incumbent"] and hasattr(sim, "packing")
+            tree_search = self._make_search(
+                sim,
+                len(states),
+                c_puct=c_puct,
+                search=search,
+                max_considered_actions=m,
+                track_incumbent=incumbent,
+                rollout=rollout,
+                rollout_mix=levers["mix"],
+            )
             games = play_games(tree_search, sim, states, n_simulations=n_simulations).games
+            if not incumbent:
+                return [_result(g) for g in games]
             return [answer(g, env=sim, start=states[g.game], rollout=rollout) for g in games]
 
         def play_blocks(sim: Any, starts: list[Any]) -> list[dict[str, Any]]:

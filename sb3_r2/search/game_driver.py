@@ -23,7 +23,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sb3_r2.search.mcts import BatchedMCTS, SearchOutput, visit_policy
+from sb3_r2.search.mcts import BatchedMCTS, SearchOutput
+from sb3_r2.search.selection import MoveChooser, sample_visits, selected_action
 
 __all__ = [
     "GameRecord",
@@ -36,10 +37,6 @@ __all__ = [
     "selected_action",
     "trim",
 ]
-
-#: ``(search output, row of the game in it, move index t of that game) -> action`` to play.
-MoveChooser = Callable[[SearchOutput, int, int], int]
-
 
 class GameRecord(NamedTuple):
     """One finished game.
@@ -118,26 +115,6 @@ def most_visited(out: SearchOutput, row: int, t: int) -> int:
     return int(out.visit_counts[row].argmax())
 
 
-def selected_action(out: SearchOutput, row: int, t: int) -> int:
-    """The search's own choice (PUCT: most visited; Gumbel: the surviving action of sequential halving)."""
-    return int(out.selected_action[row])
-
-
-def sample_visits(rng: np.random.Generator, temperature: float | Callable[[int], float]) -> MoveChooser:
-    """AlphaZero's self-play move: sample ``a ~ N(root, a)^(1/tau)`` (R2 paper, Algorithm 1: "sample ``a_t ~ pi``").
-
-    :param rng: one ``rng.choice`` draw per move where ``tau > 0``.
-    :param temperature: ``tau``, a float or a function of the move index ``t``; ``0`` plays the most visited.
-    """
-
-    def choose(out: SearchOutput, row: int, t: int) -> int:
-        tau = float(temperature(t)) if callable(temperature) else float(temperature)
-        play = visit_policy(out.visit_counts[row : row + 1], tau)[0]
-        return int(rng.choice(len(play), p=play)) if tau > 0 else int(play.argmax())
-
-    return choose
-
-
 class _Game:
     """A game in flight in one tree: its number, state, observation, return and what it recorded."""
 
@@ -179,7 +156,8 @@ def play_games(
     :param starts: the games' start states (non-terminal simulator states), or a function that starts the next
         game and returns its state (self-play: ``simulator.reset()``, then its state), called when a tree is free.
     :param n_simulations: simulations per move.
-    :param choose: the move chooser: :func:`selected_action` (default), :func:`most_visited` or :func:`sample_visits`.
+    :param choose: the move chooser: :func:`selected_action` (default), :func:`most_visited`, or the search's
+        self-play rule ``search.selection.move_rule(rng, temperature)`` (PUCT: :func:`sample_visits`).
     :param n_games: games to play (default: ``len(starts)``; required for a function).
     :param add_noise: the search's exploration (PUCT: Dirichlet root noise; Gumbel: Gumbel draws).
     :param record: fill the records' per-move observations, masks and policy targets (the observations must be

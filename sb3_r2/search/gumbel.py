@@ -228,7 +228,8 @@ def gumbel_interior_selection(
 def gumbel(
     *, max_considered_actions: int = 16, gumbel_scale: float = 1.0, c_visit: float = 50.0, c_scale: float = 1.0
 ) -> Selection:
-    """Gumbel AlphaZero as a :class:`~sb3_r2.search.selection.Selection` (no Dirichlet noise: the Gumbel draw explores).
+    """Gumbel AlphaZero as a :class:`~sb3_r2.search.selection.Selection` (no Dirichlet noise: the Gumbel draw explores,
+    so self-play plays the search's own choice, as after a search without noise).
 
     :param max_considered_actions: ``m``, the most actions sequential halving considers at the root.
     :param gumbel_scale: scale of the Gumbel draws when searching with noise.

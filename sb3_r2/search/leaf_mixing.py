@@ -8,12 +8,9 @@ terminal node reached in the tree would be valued). The priors stay the network'
 
 A roll-out policy is an object that satisfies :class:`Rollout`, built by the caller that knows the problem and passed
 in (bin packing: :func:`sb3_r2.baselines.rollouts.make_rollout`), so the search imports no heuristic. A search that
-mixes roll-outs is made as::
-
-    search = make_search(...)                      # sb3_r2.search.mcts, with the network's evaluator
-    search.evaluate = mixed_evaluator(search.evaluate, rollout, search.terminal_value, mix)
-
-and, for the incumbent answer, ``rollout.best_for(instance)`` gives the best completion the roll-outs reached.
+mixes roll-outs is built complete, ``make_search(..., rollout=rollout, rollout_mix=mix)``
+(:func:`sb3_r2.search.mcts.make_search` wraps the network's evaluator with :func:`mixed_evaluator`), and, for the
+incumbent answer, ``rollout.best_for(instance)`` gives the best completion the roll-outs reached.
 """
 
 from __future__ import annotations

@@ -31,7 +31,8 @@ import numpy as np
 from sb3_r2.common.protocol import SearchableEnv
 from sb3_r2.common.ranked_reward import ranked_values
 from sb3_r2.search.gumbel import completed_q, gumbel
-from sb3_r2.search.selection import SEARCH_KINDS, NodeStats, RootData, Selection, puct, visit_policy
+from sb3_r2.search.leaf_mixing import Rollout, check_mix, mixed_evaluator
+from sb3_r2.search.selection import SEARCH_KINDS, SEARCH_SETTINGS, NodeStats, RootData, Selection, puct, visit_policy
 from sb3_r2.search.simulators import (
     DeepCopySimulator,
     LeafEvaluator,
@@ -429,8 +430,11 @@ def make_search(
     c_scale: float = 1.0,
     rng: np.random.Generator | None = None,
     track_incumbent: bool = False,
+    rollout: Rollout | None = None,
+    rollout_mix: float = 0.0,
 ) -> BatchedMCTS:
-    """A :class:`BatchedMCTS` running PUCT (AlphaZero) or Gumbel AlphaZero (Danihelka et al., ICLR 2022).
+    """A :class:`BatchedMCTS` running PUCT (AlphaZero) or Gumbel AlphaZero (Danihelka et al., ICLR 2022), complete:
+    its selection, its leaf evaluator (with roll-outs mixed in) and whether it keeps an incumbent.
 
     :param simulator: the env the search steps (:func:`as_simulator`).
     :param evaluate: leaf evaluator (one call per wave).
@@ -446,19 +450,29 @@ def make_search(
     :param c_scale: ``sigma``'s scale (Gumbel only, mctx's ``value_scale``).
     :param rng: randomness of the root noise.
     :param track_incumbent: keep each tree's best terminal state (:meth:`BatchedMCTS.take_incumbent`).
-    :raises ValueError: for an unknown ``kind`` or ``max_considered_actions < 1``.
+    :param rollout: the roll-out policy whose values are mixed into ``evaluate``'s
+        (:func:`~sb3_r2.search.leaf_mixing.mixed_evaluator`), built by the caller that knows the problem.
+    :param rollout_mix: ``lambda`` of that mix; ``0``: ``evaluate`` alone (no roll-outs at all).
+    :raises ValueError: for an unknown ``kind``, ``max_considered_actions < 1``, a ``rollout_mix`` outside
+        ``[0, 1]``, or one above 0 without a ``rollout``.
     """
-    if kind == "puct":
-        selection = puct(c_puct=c_puct, dirichlet_alpha=dirichlet_alpha, dirichlet_fraction=dirichlet_fraction)
-    elif kind == "gumbel":
-        selection = gumbel(
-            max_considered_actions=max_considered_actions, gumbel_scale=gumbel_scale, c_visit=c_visit, c_scale=c_scale
-        )
-    else:
+    if kind not in _SELECTIONS:
         raise ValueError(f"search kind must be one of {', '.join(SEARCH_KINDS)}, got {kind!r}")
+    given = {
+        "c_puct": c_puct,
+        "dirichlet_alpha": dirichlet_alpha,
+        "dirichlet_fraction": dirichlet_fraction,
+        "max_considered_actions": max_considered_actions,
+        "gumbel_scale": gumbel_scale,
+        "c_visit": c_visit,
+        "c_scale": c_scale,
+    }
+    selection = _SELECTIONS[kind](**{name: given[name] for name in SEARCH_SETTINGS[kind]})
+    if check_mix(rollout_mix) and rollout is None:
+        raise ValueError("rollout_mix > 0 needs a roll-out policy (rollout=)")
     return BatchedMCTS(
         simulator,
-        evaluate,
+        mixed_evaluator(evaluate, rollout, terminal_value, rollout_mix),
         terminal_value,
         n_trees=n_trees,
         n_actions=n_actions,
@@ -466,3 +480,7 @@ def make_search(
         rng=rng,
         track_incumbent=track_incumbent,
     )
+
+
+#: the selection each search kind builds, from its :data:`~sb3_r2.search.selection.SEARCH_SETTINGS`
+_SELECTIONS = {"puct": puct, "gumbel": gumbel}

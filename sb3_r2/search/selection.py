@@ -5,8 +5,9 @@ The search gathers the statistics of the ``n`` nodes it is at (one per tree) int
 (which also sees the per-search :class:`RootData`), its ``interior`` function below. The batched wave and
 the one-tree descent call the same functions (the latter on ``(1, K)`` rows), so the two build the same
 tree. A :class:`Selection` also holds the root-prior transform (Dirichlet noise for PUCT, the Gumbel draw
-for Gumbel AlphaZero, :mod:`sb3_r2.search.gumbel`) and the summary of a finished search (policy target and
-selected action).
+for Gumbel AlphaZero, :mod:`sb3_r2.search.gumbel`), the summary of a finished search (policy target and
+selected action) and the move rule of a search with noise (as mctx's policies return the action to play), so that no
+caller tells the searches apart by name.
 
 This module holds PUCT (AlphaZero; R2 paper sec. 4, Algorithm 1):
 ``argmax_a Q(s, a) + c_puct P(s, a) sqrt(N(s)) / (1 + N(s, a))``.
@@ -15,12 +16,15 @@ This module holds PUCT (AlphaZero; R2 paper sec. 4, Algorithm 1):
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 __all__ = [
+    "PAPER_SEARCH",
     "SEARCH_KINDS",
+    "SEARCH_SETTINGS",
+    "MoveChooser",
     "NodeStats",
     "RootData",
     "RootInit",
@@ -28,11 +32,21 @@ __all__ = [
     "dirichlet_noise",
     "puct",
     "puct_selection",
+    "sample_visits",
+    "selected_action",
     "visit_policy",
 ]
 
 #: the searches :func:`sb3_r2.search.mcts.make_search` builds (here, not in mcts: the CLI reads it without torch)
 SEARCH_KINDS = ("puct", "gumbel")
+#: the R2 paper's search (sec. 4), the one every shipped model was trained with
+PAPER_SEARCH = "puct"
+#: the settings each search reads, by kind (the keyword arguments of :func:`puct` and
+#: :func:`~sb3_r2.search.gumbel.gumbel`); :func:`~sb3_r2.search.mcts.make_search` passes each its own
+SEARCH_SETTINGS: dict[str, tuple[str, ...]] = {
+    "puct": ("c_puct", "dirichlet_alpha", "dirichlet_fraction"),
+    "gumbel": ("max_considered_actions", "gumbel_scale", "c_visit", "c_scale"),
+}
 
 _NEG = np.finfo(np.float64).min
 
@@ -67,6 +81,33 @@ class RootInit(NamedTuple):
 
 #: ``(prior (n, K), rng, *, add_noise, n_simulations) -> RootInit``
 RootTransform = Callable[..., RootInit]
+#: ``(search output, row of the game in it, move index t of that game) -> action`` to play; the search output is a
+#: :class:`~sb3_r2.search.mcts.SearchOutput`.
+MoveChooser = Callable[[Any, int, int], int]
+
+
+def selected_action(out: Any, row: int, t: int) -> int:
+    """The search's own choice (PUCT: most visited; Gumbel: the surviving action of sequential halving)."""
+    return int(out.selected_action[row])
+
+
+def sample_visits(rng: np.random.Generator, temperature: float | Callable[[int], float]) -> MoveChooser:
+    """AlphaZero's self-play move: sample ``a ~ N(root, a)^(1/tau)`` (R2 paper, Algorithm 1: "sample ``a_t ~ pi``").
+
+    :param rng: one ``rng.choice`` draw per move where ``tau > 0``.
+    :param temperature: ``tau``, a float or a function of the move index ``t``; ``0`` plays the most visited.
+    """
+
+    def choose(out: Any, row: int, t: int) -> int:
+        tau = float(temperature(t)) if callable(temperature) else float(temperature)
+        play = visit_policy(out.visit_counts[row : row + 1], tau)[0]
+        return int(rng.choice(len(play), p=play)) if tau > 0 else int(play.argmax())
+
+    return choose
+
+
+def _search_choice(rng: np.random.Generator, temperature: float | Callable[[int], float]) -> MoveChooser:
+    return selected_action
 
 
 class Selection(NamedTuple):
@@ -77,6 +118,8 @@ class Selection(NamedTuple):
     :param interior: ``NodeStats -> actions (n,)`` below the roots.
     :param summarize: ``(NodeStats, RootData) -> (policy_target (n, K), selected_action (n,))`` of the roots.
     :param name: ``"puct"`` or ``"gumbel"``.
+    :param move_rule: ``(rng, temperature) -> MoveChooser``, the move played after a search with noise (self-play);
+        without noise the search's own choice (:func:`selected_action`) is played. Default: that choice too.
     """
 
     root_init: RootTransform
@@ -84,6 +127,7 @@ class Selection(NamedTuple):
     interior: Callable[[NodeStats], np.ndarray]
     summarize: Callable[[NodeStats, RootData], tuple[np.ndarray, np.ndarray]]
     name: str
+    move_rule: Callable[[np.random.Generator, float | Callable[[int], float]], MoveChooser] = _search_choice
 
 
 def visit_policy(counts: np.ndarray, temperature: float = 1.0) -> np.ndarray:
@@ -142,7 +186,8 @@ def dirichlet_noise(prior: np.ndarray, rng: np.random.Generator, *, alpha: float
 
 def puct(*, c_puct: float = 1.25, dirichlet_alpha: float = 0.3, dirichlet_fraction: float = 0.25) -> Selection:
     """PUCT search (AlphaZero): Dirichlet root noise when searching with noise, PUCT at every node, and the
-    visit counts as the policy target (temperature 1) with the most visited action selected (lowest index on ties).
+    visit counts as the policy target (temperature 1) with the most visited action selected (lowest index on ties);
+    self-play samples its move from the visit counts (:func:`sample_visits`).
 
     :param c_puct: PUCT exploration constant.
     :param dirichlet_alpha: concentration of the root noise.
@@ -161,4 +206,4 @@ def puct(*, c_puct: float = 1.25, dirichlet_alpha: float = 0.3, dirichlet_fracti
     def summarize(s: NodeStats, r: RootData) -> tuple[np.ndarray, np.ndarray]:
         return visit_policy(s.child_visits), np.asarray(s.child_visits).argmax(axis=1).astype(np.int64)
 
-    return Selection(root_init, None, interior, summarize, "puct")
+    return Selection(root_init, None, interior, summarize, "puct", sample_visits)
