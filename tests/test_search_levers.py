@@ -130,8 +130,8 @@ def test_mix_changes_the_search_and_its_rollouts_compete_for_the_answer(model, s
 
 def test_lockstep_gives_the_same_answers_as_one_tree_at_a_time(model, sets):
     kw = {"n_simulations": 6, "rollout_mix": 0.5, "incumbent": True}
-    one = model.solve(sets, n_parallel=1, rollout=EpRollout(3), **kw)
-    four = model.solve(sets, n_parallel=4, rollout=EpRollout(3), **kw)
+    one = model.solve(sets, n_parallel_games=1, rollout=EpRollout(3), **kw)
+    four = model.solve(sets, n_parallel_games=4, rollout=EpRollout(3), **kw)
     assert [_key(r) for r in four] == [_key(r) for r in one]
     # and through the runner, a mixed-size file included
     inst = InstanceSet(3, [*sets[:3], generate(3, 7, 10, 2)], ["a", "b", "c", "d"])
@@ -151,7 +151,7 @@ def test_lockstep_gives_the_same_answers_as_one_tree_at_a_time(model, sets):
         ({"rollout_mix": 1.5}, "rollout_mix must be a number in [0, 1]"),
         ({"rollout_mix": "0.5"}, "rollout_mix must be a number in [0, 1]"),
         ({"incumbent": 1}, "incumbent must be True or False"),
-        ({"n_parallel": 0}, "n_parallel must be an integer >= 1"),
+        ({"n_parallel_games": 0}, "n_parallel_games must be an integer >= 1"),
     ],
 )
 def test_solve_refuses_bad_lever_settings(model, sets, kwargs, message):

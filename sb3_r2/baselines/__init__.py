@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -19,6 +19,19 @@ import numpy as np
 from sb3_r2.baselines.tsp import TSP_METHODS
 from sb3_r2.common.episodes import play
 from sb3_r2.envs.geometry import packing_utilisation
+from sb3_r2.search.options import (
+    GUMBEL_DEFAULT_SIMULATIONS,
+    MIXED_DEFAULT_SIMULATIONS,
+    PAPER_SIMULATIONS,
+    R2_DEFAULT_ROLLOUT,
+    R2_DEFAULT_ROLLOUT_MIX,
+    ROLLOUTS,
+    ROLLOUTS_2D,
+    R2SearchOptions,
+    check_rollout,
+    default_simulations,
+    resolve_search_options,
+)
 
 __all__ = [
     "BATCH_METHODS",
@@ -33,39 +46,15 @@ __all__ = [
     "R2_DEFAULT_ROLLOUT_MIX",
     "ROLLOUTS",
     "ROLLOUTS_2D",
+    "ResolvedOptions",
     "SolveResult",
     "get_method",
     "method_defaults",
+    "search_options",
     "play",
     "score",
     "utilisation",
 ]
-
-#: simulations per move of ``sb3-r2 solve --search gumbel`` when ``--simulations`` is not given (PUCT's stay 300).
-#: From ``benchmarks/search_inference.py`` (docs/search.md): with the shipped models Gumbel lost 0.01 to 0.03 mean
-#: reward to PUCT at 4 to 32 simulations and came within 0.003 (2D) or above PUCT-64 (3D) only at 64.
-GUMBEL_DEFAULT_SIMULATIONS = 64
-#: simulations per move of MCTS methods otherwise (the paper's sec. 5 setting)
-PAPER_SIMULATIONS = 300
-#: ``lambda`` of ``--method r2``'s leaf values on bin packing when ``--rollout-mix`` is not given: greedy roll-outs
-#: mixed into the network's value, with the incumbent (docs/search_levers.md). On 100 side-30 instances per cell it
-#: beat the paper's PUCT-300 without roll-outs in reward and time (docs/results.md, "Side 30").
-R2_DEFAULT_ROLLOUT_MIX = 0.5
-#: the roll-out policies of ``--method r2 --rollout NAME`` (:mod:`sb3_r2.baselines.rollouts` builds them)
-ROLLOUTS = ("ep", "ep-contact", "guillotine", "guillotine-bssf", "portfolio")
-#: the roll-outs that pack 2D instances only
-ROLLOUTS_2D = ("guillotine", "guillotine-bssf")
-#: the roll-out policy of ``--method r2`` by dimension when ``--rollout`` is not given: the best of each dimension's
-#: roll-outs on a side-30 validation set (seed 1) apart from the benchmark's test sets (docs/search_levers.md,
-#: "Roll-out policies"): in 2D the guillotine packer; in 3D the extreme-point greedy, since ep-contact (a little
-#: better) takes 10.7 s per 50-item instance on one core, past the 10 s the 3D default is held to
-R2_DEFAULT_ROLLOUT = {2: "guillotine", 3: "ep"}
-#: simulations per move of a search that mixes roll-outs, by dimension, when ``--simulations`` is not given. 3D: 64,
-#: which keeps a 50-item side-30 instance within 10 s on one core. 2D: 128, whose roll-outs cost a fifth of 3D's: at 64
-#: it ended 3 of 30 side-30 2D-30 instances one unit above the rectpack portfolio (0.9831 against 0.9836), at 128 it was
-#: level (0.9836, 1 win and 1 loss), on a validation set (seed 1) apart from the benchmark's (docs/results.md)
-MIXED_DEFAULT_SIMULATIONS = {2: 128, 3: 64}
-
 
 @dataclass
 class SolveOptions:
@@ -75,7 +64,7 @@ class SolveOptions:
     :param workers: CPU workers (CP-SAT), ``None`` for all cores of this machine.
     :param seed: random seed (random play, MCTS roll-outs, multi-start orders).
     :param simulations: MCTS simulations per move (``mcts``, ``r2``); ``None``: the method's default
-        (:func:`method_defaults`).
+        (:func:`method_defaults`; ``r2``: :func:`sb3_r2.search.options.resolve_search_options`).
     :param model: path of an R2Zero model (``r2``, ``r2-net``, ``r2-cpsat``); ``None``: the nearest shipped one.
     :param starts: number of starts of multi-start heuristics (``ep``).
     :param beam: beam width (``ep``).
@@ -87,9 +76,10 @@ class SolveOptions:
         2008) when it beats the played path; ``None``: on, the default (docs/search_levers.md); ``False``: the
         played path.
     :param rollout_mix: ``lambda`` of ``r2``'s leaf values ``(1 - lambda) v_net + lambda z_rollout`` (Silver et al.
-        2016); ``None``: :data:`R2_DEFAULT_ROLLOUT_MIX` on bin packing, ``0`` (the network alone) elsewhere.
-    :param rollout: ``r2``'s roll-out policy when it mixes roll-outs, one of :data:`ROLLOUTS`; ``None``:
-        :data:`R2_DEFAULT_ROLLOUT` of the dimension.
+        2016); ``None``: :data:`~sb3_r2.search.options.R2_DEFAULT_ROLLOUT_MIX` on bin packing, ``0`` (the network
+        alone) elsewhere.
+    :param rollout: ``r2``'s roll-out policy when it mixes roll-outs, one of :data:`~sb3_r2.search.options.ROLLOUTS`;
+        ``None``: :data:`~sb3_r2.search.options.R2_DEFAULT_ROLLOUT` of the dimension.
     :param trees: ``r2`` solves this many instances of a file together in lockstep (one network call per
         simulation wave for all); the same packings, ``seconds`` is then the batch's time per instance; ``None``: 1.
     :param extra: method-specific options.
@@ -125,60 +115,77 @@ class SolveResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+class ResolvedOptions(SolveOptions):
+    """:class:`SolveOptions` whose defaults :func:`method_defaults` filled in for the method of a solve: the method
+    and the solutions file's header then read the same values, decided once."""
+
+
 #: methods whose search mixes roll-outs by default on bin packing (``r2-cpsat`` runs ``r2`` first)
 _MIXED_BY_DEFAULT = ("r2", "r2-cpsat")
 
 
 def method_defaults(method: str, opts: SolveOptions, problem: str = "binpack", dim: int = 3) -> SolveOptions:
-    """``opts`` with the settings left ``None`` that ``method`` reads filled in, so a solutions file's header and
-    the method see the same values: ``rollout_mix`` (:data:`R2_DEFAULT_ROLLOUT_MIX` for ``r2`` on bin packing, else
-    ``0``), ``rollout`` (:data:`R2_DEFAULT_ROLLOUT` of ``dim`` when roll-outs are mixed in) and ``simulations``
-    (:data:`MIXED_DEFAULT_SIMULATIONS` of ``dim`` with roll-outs, :data:`GUMBEL_DEFAULT_SIMULATIONS` with
-    ``search="gumbel"``, else :data:`PAPER_SIMULATIONS`). Settings already given are kept;
-    so is ``opts`` itself when nothing is missing.
+    """``opts`` with the settings left ``None`` that ``method`` reads filled in, as a :class:`ResolvedOptions`, so a
+    solutions file's header and the method see the same values. ``r2`` (and ``r2-cpsat``) take theirs from
+    :func:`sb3_r2.search.options.resolve_search_options` (``rollout_mix``, ``rollout``, ``simulations``; on the TSP also
+    ``search`` and the multi-start's ``extra`` settings), other methods ``simulations`` from
+    :func:`~sb3_r2.search.options.default_simulations`. Settings already given are kept; options already resolved are
+    returned as they are.
 
     :param dim: the instances' dimension (bin packing: 2 or 3).
     :raises ValueError: an unknown ``rollout``, or a 2D-only one for 3D instances.
     """
+    if isinstance(opts, ResolvedOptions):
+        return opts
     changes: dict[str, Any] = {}
     if method == "r2" and problem == "tsp":
-        return _tsp_r2_defaults(opts)
-    mix = opts.rollout_mix
-    if mix is None and method in _MIXED_BY_DEFAULT and problem == "binpack":
-        mix = changes["rollout_mix"] = R2_DEFAULT_ROLLOUT_MIX
-    if opts.rollout is not None and (opts.rollout not in ROLLOUTS or (opts.rollout in ROLLOUTS_2D and dim != 2)):
-        what = "packs 2D instances only" if opts.rollout in ROLLOUTS else f"is unknown; choose from {', '.join(ROLLOUTS)}"
-        raise ValueError(f"the roll-out policy {opts.rollout!r} {what}")
-    if mix and opts.rollout is None and problem == "binpack":
-        changes["rollout"] = R2_DEFAULT_ROLLOUT[2 if dim == 2 else 3]
-    if opts.simulations is None:
-        if mix:
-            changes["simulations"] = MIXED_DEFAULT_SIMULATIONS[2 if dim == 2 else 3]
-        elif opts.search == "gumbel":
-            changes["simulations"] = GUMBEL_DEFAULT_SIMULATIONS
-        else:
-            changes["simulations"] = PAPER_SIMULATIONS
-    return replace(opts, **changes) if changes else opts
+        changes = _tsp_r2_defaults(opts)
+    elif method in _MIXED_BY_DEFAULT and problem == "binpack":
+        r2 = search_options(opts, problem, dim)
+        given = {"rollout_mix": opts.rollout_mix, "rollout": opts.rollout, "simulations": opts.simulations}
+        resolved = {"rollout_mix": r2.rollout_mix, "rollout": r2.rollout, "simulations": r2.n_simulations}
+        changes = {k: v for k, v in resolved.items() if given[k] is None and v is not None}
+    else:
+        check_rollout(opts.rollout, dim)
+        if opts.simulations is None:
+            changes["simulations"] = default_simulations(dim, search=opts.search, rollout_mix=opts.rollout_mix)
+    return ResolvedOptions(**{**{f.name: getattr(opts, f.name) for f in fields(SolveOptions)}, **changes})
 
 
-def _tsp_r2_defaults(opts: SolveOptions) -> SolveOptions:
-    """``opts`` with the unset settings of ``r2`` on the TSP at :mod:`sb3_r2.baselines.tsp`'s ``R2_TSP_*`` defaults
-    (the multi-start search of :mod:`sb3_r2.baselines.tsp.multi_start`)."""
+def search_options(opts: SolveOptions, problem: str = "binpack", dim: int = 3) -> R2SearchOptions:
+    """The :class:`~sb3_r2.search.options.R2SearchOptions` of ``r2`` with ``opts``: the settings ``opts`` gives, the
+    others :func:`~sb3_r2.search.options.resolve_search_options`'s defaults."""
+    return resolve_search_options(
+        problem,
+        dim,
+        n_simulations=opts.simulations,
+        search=opts.search,
+        max_considered_actions=opts.max_considered_actions,
+        incumbent=opts.incumbent,
+        rollout_mix=opts.rollout_mix,
+        rollout=opts.rollout,
+    )
+
+
+def _tsp_r2_defaults(opts: SolveOptions) -> dict[str, Any]:
+    """The unset settings of ``r2`` on the TSP: the search's (:func:`search_options`) and the multi-start's
+    (:mod:`sb3_r2.baselines.tsp.multi_start`, ``R2_TSP_STARTS`` and ``R2_TSP_TRANSFORMS``)."""
     from sb3_r2.baselines import tsp
 
+    r2 = search_options(opts, "tsp")
     changes: dict[str, Any] = {}
     if opts.search is None:
-        changes["search"] = tsp.R2_TSP_SEARCH
+        changes["search"] = r2.search
     if opts.rollout_mix is None:
-        changes["rollout_mix"] = tsp.R2_TSP_ROLLOUT_MIX
+        changes["rollout_mix"] = r2.rollout_mix
     if opts.simulations is None:
-        changes["simulations"] = tsp.R2_TSP_SIMULATIONS
+        changes["simulations"] = r2.n_simulations
     extra = dict(opts.extra)
     extra.setdefault("tsp_starts", tsp.R2_TSP_STARTS)
     extra.setdefault("tsp_transforms", tsp.R2_TSP_TRANSFORMS)
     if extra != opts.extra:
         changes["extra"] = extra
-    return replace(opts, **changes) if changes else opts
+    return changes
 
 
 def score(solution: Any) -> float:

@@ -145,10 +145,10 @@ def _solve_batch(method: str, dim: int, opts: SolveOptions, ids: list[str], item
 
 
 def _warm_up(method: str, dim: int, opts: SolveOptions) -> None:
-    """Solve a two-item instance, untimed and discarded, so that the first timed instance of a process does not
-    pay for loading a model file or compiling the env's kernels (the model is cached per process)."""
+    """With options whose defaults are filled in (:func:`~sb3_r2.baselines.method_defaults`), solve a two-item
+    instance, untimed and discarded, so that the first timed instance of a process does not pay for loading a model
+    file or compiling the env's kernels (the model is cached per process)."""
     items = np.ones((2, dim), dtype=np.int64)
-    opts = method_defaults(method, opts, dim=dim)
     get_method(method)(items, dim, replace(opts, simulations=min(opts.simulations, 4)))
 
 
@@ -215,7 +215,7 @@ def solve_instances(
     :raises RuntimeError: if a method returns an infeasible packing (a bug: never written to a file).
     """
     get_method(method)  # an unknown method or a missing extra fails here, before any process starts
-    opts = resolve_model(method, instances, opts)
+    opts = resolve_model(method, instances, method_defaults(method, opts, dim=instances.dim))
     # once here, before the progress bar (a method refusing the dimension fails in one line), and before any worker:
     # an error a worker's initializer raises (a refused model file) reaches the parent only as BrokenProcessPool,
     # without its message

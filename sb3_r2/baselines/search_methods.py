@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sb3_r2.baselines import SolveOptions, SolveResult, method_defaults
+from sb3_r2.baselines import SolveOptions, SolveResult, method_defaults, search_options
 from sb3_r2.common.random_state import torch_threads
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.r2zero.inference import greedy_packing, load_model
@@ -47,14 +47,15 @@ def solve_r2(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
 
 
 def solve_r2_batch(items_list: list[np.ndarray], dim: int, opts: SolveOptions) -> list[SolveResult]:
-    """:func:`solve_r2` of several instances searched together in lockstep (``R2Zero.solve``'s ``n_parallel``):
-    the same packings as one at a time."""
-    opts = method_defaults("r2", opts, dim=dim)
+    """:func:`solve_r2` of several instances searched together in lockstep (``R2Zero.solve``'s
+    ``n_parallel_games``): the same packings as one at a time."""
+    opts = method_defaults("r2", opts, dim=dim)  # options of a solve (the runner's) are resolved already
+    r2 = search_options(opts, "binpack", dim)
     rollout = None
-    if opts.rollout_mix:  # one roll-out object for the file: it keeps each instance's best completion
+    if r2.rollout_mix:  # one roll-out object for the file: it keeps each instance's best completion
         from sb3_r2.baselines.rollouts import make_rollout  # local: numba kernels only for the searches that use them
 
-        rollout = make_rollout(opts.rollout, dim, support=opts.support)
+        rollout = make_rollout(r2.rollout, dim, support=opts.support)
     # one search per instance size: the env (and its candidate limit K) is sized for the largest set it holds
     sizes = [len(x) for x in items_list]
     out: list[dict] = [{}] * len(items_list)
@@ -65,20 +66,16 @@ def solve_r2_batch(items_list: list[np.ndarray], dim: int, opts: SolveOptions) -
         with torch_threads(1):
             solved = model.solve(
                 [np.asarray(items_list[k]) for k in group],
-                n_simulations=opts.simulations,
+                options=r2,
                 support=opts.support,
-                search=opts.search,
-                max_considered_actions=opts.max_considered_actions,
-                n_parallel=len(group),
-                incumbent=opts.incumbent is not False,  # None: the default, on
-                rollout_mix=opts.rollout_mix,
+                n_parallel_games=len(group),
                 rollout=rollout,
             )
         for k, res in zip(group, solved):
             out[k] = res
-    extra = {"simulations": opts.simulations}
-    if (opts.search or model.search) != PAPER_SEARCH:  # the paper's solutions files stay as they were
-        extra["search"] = opts.search or model.search
+    extra = {"simulations": r2.n_simulations}
+    if (r2.search or model.search) != PAPER_SEARCH:  # the paper's solutions files stay as they were
+        extra["search"] = r2.search or model.search
     results = []
     for res in out:
         more = {"source": res["source"]} if "source" in res else {}

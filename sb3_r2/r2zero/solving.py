@@ -22,6 +22,7 @@ from sb3_r2.r2zero.problems import space_problem
 from sb3_r2.search.game_driver import GameRecord, play_games
 from sb3_r2.search.leaf_mixing import Rollout, check_mix
 from sb3_r2.search.mcts import as_simulator
+from sb3_r2.search.options import R2SearchOptions
 
 __all__ = ["R2ZeroSolving"]
 
@@ -58,13 +59,14 @@ class R2ZeroSolving:
         states: list[Any] | None = None,
         n_simulations: int | None = None,
         c_puct: float | None = None,
-        n_parallel: int = 50,
+        n_parallel_games: int = 50,
         support: bool = True,
         search: str | None = None,
         max_considered_actions: int | None = None,
         incumbent: bool = True,
         rollout_mix: float = 0.0,
         rollout: Rollout | None = None,
+        options: R2SearchOptions | None = None,
     ) -> dict[str, Any] | list[dict[str, Any]]:
         """Solve with the search guided by the network, deterministically: no exploration noise, tree reuse, and
         the search's choice at every move (PUCT: the most visited; Gumbel: sequential halving's survivor).
@@ -73,6 +75,11 @@ class R2ZeroSolving:
         states. It runs on :attr:`n_threads` torch threads (1 by default), so a model gives the same results on
         every machine.
 
+        The defaults here are the model's own settings and the network alone (no roll-outs): the algorithm knows no
+        problem, so it cannot build a roll-out. ``sb3-r2 solve --method r2`` decides its settings for the problem and
+        dimension (:func:`sb3_r2.search.options.resolve_search_options`: roll-outs mixed in on bin packing) and
+        passes them as ``options``; the same call solves as the command line does (docs/r2zero.md).
+
         :param env_or_items: a searchable env already ``reset`` (one game from its current state, or from each
             of ``states``), a list of such envs (one game from each env's current state), or, as a convenience,
             arrays of the model's problem: one ``(N, dim)`` item array or a list of them for a bin-packing model,
@@ -80,7 +87,7 @@ class R2ZeroSolving:
         :param states: with an env: start states of that env (or of any env of its configuration), one game each.
         :param n_simulations: simulations per move (default: the training setting).
         :param c_puct: PUCT constant (default: the training setting).
-        :param n_parallel: games searched together for a list of instances, in lockstep (one network call per
+        :param n_parallel_games: games searched together for a list of instances, in lockstep (one network call per
             simulation wave for all of them); the packings do not depend on it.
         :param support: centre-of-gravity constraint of the env built for item arrays.
         :param search: ``"puct"`` or ``"gumbel"`` (default: the training setting).
@@ -98,10 +105,19 @@ class R2ZeroSolving:
             is above 0; built by the caller that knows the problem, e.g. for bin packing
             ``sb3_r2.baselines.rollouts.make_rollout("ep", dim, support=support)``. One object may serve many calls:
             it keeps its best completion per instance record.
+        :param options: the search's settings, every default decided
+            (:class:`~sb3_r2.search.options.R2SearchOptions`, whose ``search`` and ``max_considered_actions`` may
+            still be ``None``: the model's); they replace ``n_simulations``, ``search``, ``max_considered_actions``,
+            ``incumbent`` and ``rollout_mix``, which are then left at their defaults.
         :return: per game ``{"reward", "actions", "info"}`` (plus ``"positions"``, ``"sizes"`` for item arrays,
             ``"tour"``, ``"length"`` for coordinate arrays); a list for a list of instances, envs or states.
         """
-        n_sim = self.n_simulations if n_simulations is None else check_setting("n_simulations", n_simulations)
+        if options is not None:
+            if (n_simulations, search, max_considered_actions, incumbent, rollout_mix) != (None, None, None, True, 0.0):
+                raise ValueError("give the search settings either as options= or one by one, not both")
+            n_simulations, search, incumbent = options.n_simulations, options.search, options.incumbent
+            max_considered_actions, rollout_mix = options.max_considered_actions, options.rollout_mix
+        n_simulations = self.n_simulations if n_simulations is None else check_setting("n_simulations", n_simulations)
         kind = self.search if search is None else check_setting("search", search)
         m = (
             self.max_considered_actions
@@ -118,23 +134,23 @@ class R2ZeroSolving:
             )
         if rollout is not None and not callable(rollout):
             raise ValueError(f"rollout must be a roll-out policy (callable on states and returns), got {rollout!r}")
-        if isinstance(n_parallel, bool) or not isinstance(n_parallel, (int, np.integer)) or n_parallel < 1:
-            raise ValueError(f"n_parallel must be an integer >= 1, got {n_parallel!r}")
+        if isinstance(n_parallel_games, bool) or not isinstance(n_parallel_games, (int, np.integer)) or n_parallel_games < 1:
+            raise ValueError(f"n_parallel_games must be an integer >= 1, got {n_parallel_games!r}")
         levers = {"incumbent": incumbent, "mix": mix, "rollout": rollout}
         with torch_threads(self.n_threads):
             return self._solve(
                 env_or_items,
                 states=states,
-                n_simulations=n_sim,
+                n_simulations=n_simulations,
                 c_puct=c_puct,
-                n_parallel=int(n_parallel),
+                n_parallel_games=int(n_parallel_games),
                 support=support,
                 search=kind,
                 m=m,
                 levers=levers,
             )
 
-    def _solve(self, env_or_items: Any, *, states, n_simulations, c_puct, n_parallel, support, search, m, levers) -> Any:
+    def _solve(self, env_or_items: Any, *, states, n_simulations, c_puct, n_parallel_games, support, search, m, levers) -> Any:
         from sb3_r2.envs.binpack import BinPackEnv, default_max_candidates  # local: algorithm importable without envs
 
         rollout = levers["rollout"] if levers["mix"] > 0 else None
@@ -160,8 +176,8 @@ class R2ZeroSolving:
         def play_blocks(sim: Any, starts: list[Any]) -> list[dict[str, Any]]:
             out: list[dict[str, Any]] = []
             # one search per block (not a pool over all): each block's network calls batch the same games as before
-            for lo in range(0, len(starts), n_parallel):
-                out += play(sim, starts[lo : lo + n_parallel])
+            for lo in range(0, len(starts), n_parallel_games):
+                out += play(sim, starts[lo : lo + n_parallel_games])
             return out
 
         if hasattr(env_or_items, "step"):

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from sb3_r2.search.options import R2_TSP_ROLLOUT_MIX, R2_TSP_SEARCH, R2_TSP_SIMULATIONS
+
 __all__ = [
     "R2_TSP_ROLLOUT_MIX",
     "R2_TSP_SEARCH",
@@ -26,16 +28,11 @@ __all__ = [
 
 # Defaults of ``sb3-r2 solve --problem tsp --method r2`` (:mod:`sb3_r2.baselines.tsp.multi_start`), chosen on a
 # validation set of its own seed (docs/tsp.md, "Choosing the defaults"); each is recorded in the solutions header.
-#: simulations per move
-R2_TSP_SIMULATIONS = 8
+# The search's (simulations, roll-out mix, search kind) are decided with bin packing's in sb3_r2.search.options.
 #: start cities searched per instance (POMO's multiple starts)
 R2_TSP_STARTS = 4
 #: symmetries of the unit square searched per start (POMO's x8 augmentation)
 R2_TSP_TRANSFORMS = 8
-#: ``lambda`` of the leaf values ``(1 - lambda) v_net + lambda z_rollout``
-R2_TSP_ROLLOUT_MIX = 0.0
-#: the tree search
-R2_TSP_SEARCH = "gumbel"
 
 
 @dataclass
