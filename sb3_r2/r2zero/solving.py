@@ -96,11 +96,10 @@ class R2ZeroSolving:
             with ``rollout_mix``, the best roll-out completion) when it beats the played path (Schadd et al. 2008's
             single-player MCTS); the result then says where it came from, ``"source"``: ``"played"``, ``"tree"`` or
             ``"rollout"`` (whose ``"actions"`` are ``None``: a roll-out's moves need not be env candidates). On by
-            default: the search is the same, the answer never worse (docs/search_levers.md: 14 of 20 3D-20 side-30
-            packings better, mean 0.847 to 0.876, at the same time); ``False``: the played path, as before. Bin packing
-            only (it replays the placements): other envs answer with the played path.
+            default: the search is the same, the answer never worse (measured in docs/search_levers.md); ``False``: the
+            played path. Bin packing only (it replays the placements): other envs answer with the played path.
         :param rollout_mix: ``lambda`` of AlphaGo's leaf value ``(1 - lambda) v + lambda z`` (Silver et al. 2016), ``z``
-            the ranked return of one completion of the leaf by ``rollout``; ``0``: the network alone, as before.
+            the ranked return of one completion of the leaf by ``rollout``; ``0``: the network alone.
         :param rollout: the roll-out policy (:class:`~sb3_r2.search.leaf_mixing.Rollout`), needed when ``rollout_mix``
             is above 0; built by the caller that knows the problem, e.g. for bin packing
             ``sb3_r2.baselines.rollouts.make_rollout("ep", dim, support=support)``. One object may serve many calls:
@@ -126,8 +125,8 @@ class R2ZeroSolving:
         )
         if not isinstance(incumbent, bool):
             raise ValueError(f"incumbent must be True or False, got {incumbent!r}")
-        mix = check_mix(rollout_mix)
-        if mix > 0 and rollout is None:
+        rollout_mix = check_mix(rollout_mix)
+        if rollout_mix > 0 and rollout is None:
             raise ValueError(
                 "rollout_mix > 0 needs a roll-out policy: pass rollout= (bin packing: "
                 "sb3_r2.baselines.rollouts.make_rollout(name, dim, support=...))"
@@ -136,7 +135,7 @@ class R2ZeroSolving:
             raise ValueError(f"rollout must be a roll-out policy (callable on states and returns), got {rollout!r}")
         if isinstance(n_parallel_games, bool) or not isinstance(n_parallel_games, (int, np.integer)) or n_parallel_games < 1:
             raise ValueError(f"n_parallel_games must be an integer >= 1, got {n_parallel_games!r}")
-        levers = {"incumbent": incumbent, "mix": mix, "rollout": rollout}
+        levers = {"incumbent": incumbent, "rollout_mix": rollout_mix, "rollout": rollout}
         with torch_threads(self.n_threads):
             return self._solve(
                 env_or_items,
@@ -153,7 +152,7 @@ class R2ZeroSolving:
     def _solve(self, env_or_items: Any, *, states, n_simulations, c_puct, n_parallel_games, support, search, m, levers) -> Any:
         from sb3_r2.envs.binpack import BinPackEnv, default_max_candidates  # local: algorithm importable without envs
 
-        rollout = levers["rollout"] if levers["mix"] > 0 else None
+        rollout = levers["rollout"] if levers["rollout_mix"] > 0 else None
 
         def play(sim: Any, states: list[Any]) -> list[dict[str, Any]]:
             # the incumbent's answer replays its placements and reads its packing back from the env: bin packing only
@@ -166,7 +165,7 @@ class R2ZeroSolving:
                 max_considered_actions=m,
                 track_incumbent=incumbent,
                 rollout=rollout,
-                rollout_mix=levers["mix"],
+                rollout_mix=levers["rollout_mix"],
             )
             games = play_games(tree_search, sim, states, n_simulations=n_simulations).games
             if not incumbent:

@@ -8,7 +8,7 @@ terminal node reached in the tree would be valued). The priors stay the network'
 
 A roll-out policy is an object that satisfies :class:`Rollout`, built by the caller that knows the problem and passed
 in (bin packing: :func:`sb3_r2.baselines.rollouts.make_rollout`), so the search imports no heuristic. A search that
-mixes roll-outs is built complete, ``make_search(..., rollout=rollout, rollout_mix=mix)``
+mixes roll-outs is built complete, ``make_search(..., rollout=rollout, rollout_mix=lam)``
 (:func:`sb3_r2.search.mcts.make_search` wraps the network's evaluator with :func:`mixed_evaluator`), and, for the
 incumbent answer, ``rollout.best_for(instance)`` gives the best completion the roll-outs reached.
 """
@@ -43,24 +43,26 @@ def check_mix(value: Any, name: str = "rollout_mix") -> float:
     return float(value)
 
 
-def mixed_evaluator(evaluate: LeafEvaluator, rollout: Rollout, terminal_value: TerminalValue, mix: float) -> LeafEvaluator:
-    """A leaf evaluator whose values are ``(1 - mix) * v_net + mix * terminal_value(rollout final return)``.
+def mixed_evaluator(
+    evaluate: LeafEvaluator, rollout: Rollout, terminal_value: TerminalValue, rollout_mix: float
+) -> LeafEvaluator:
+    """A leaf evaluator whose values are ``(1 - rollout_mix) * v_net + rollout_mix * terminal_value(rollout final return)``.
 
     :param evaluate: the network's evaluator (priors ``(n, K)`` and values ``(n,)``).
     :param rollout: a :class:`Rollout` (or any function of its call signature): completes every leaf once.
     :param terminal_value: the search's terminal-value function, read at every call (R2's threshold may move).
-    :param mix: ``lambda`` in ``[0, 1]``; ``0`` returns ``evaluate`` itself (no roll-outs at all), ``1`` uses the
+    :param rollout_mix: ``lambda`` in ``[0, 1]``; ``0`` returns ``evaluate`` itself (no roll-outs at all), ``1`` uses the
         roll-out values alone (the network still gives the priors).
     """
-    mix = check_mix(mix)
-    if mix == 0.0:
+    rollout_mix = check_mix(rollout_mix)
+    if rollout_mix == 0.0:
         return evaluate
 
     def mixed(obs: list[Any], states: list[Any], returns: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         priors, v = evaluate(obs, states, returns, masks)
         z = np.asarray(terminal_value(np.asarray(rollout(states, np.asarray(returns, np.float64)))), np.float64)
-        if mix == 1.0:
+        if rollout_mix == 1.0:
             return priors, z
-        return priors, (1.0 - mix) * np.asarray(v, np.float64) + mix * z
+        return priors, (1.0 - rollout_mix) * np.asarray(v, np.float64) + rollout_mix * z
 
     return mixed

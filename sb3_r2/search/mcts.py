@@ -177,9 +177,9 @@ class BatchedMCTS(TreeStorage):
         if np.any(self.n_nodes[trees] == 0):
             raise RuntimeError("search() on a tree without a root; call set_roots() first")
         t0 = time.perf_counter()
-        n_sims = int(n_simulations)
+        n_simulations = int(n_simulations)
         prior = self.prior[trees, 0]
-        init = self.selection.root_init(prior, self.rng, add_noise=add_noise, n_simulations=n_sims)
+        init = self.selection.root_init(prior, self.rng, add_noise=add_noise, n_simulations=n_simulations)
         self.root_prior[trees] = init.prior
         self.root_gumbel[trees] = 0.0 if init.gumbel is None else init.gumbel
         self.root_considered[trees] = prior >= 0 if init.considered is None else init.considered
@@ -191,10 +191,10 @@ class BatchedMCTS(TreeStorage):
         self.call_visits[trees] = 0
         if len(trees) == 1 and self.one_tree_path:
             b = int(trees[0])
-            for _ in range(n_sims):
+            for _ in range(n_simulations):
                 self._wave_one(b)
         else:
-            for _ in range(n_sims):
+            for _ in range(n_simulations):
                 self._wave(trees)
         out = self._output(trees)
         self.stats["search_s"] += time.perf_counter() - t0

@@ -109,21 +109,22 @@ def resolve_search_options(
     """
     if problem == "tsp":
         search = R2_TSP_SEARCH if search is None else search
-        mix = R2_TSP_ROLLOUT_MIX if rollout_mix is None else rollout_mix
-        sims = R2_TSP_SIMULATIONS if n_simulations is None else n_simulations
+        rollout_mix = R2_TSP_ROLLOUT_MIX if rollout_mix is None else rollout_mix
+        n_simulations = R2_TSP_SIMULATIONS if n_simulations is None else n_simulations
     else:
         check_rollout(rollout, dim)
         d = 2 if dim == 2 else 3
-        mix = R2_DEFAULT_ROLLOUT_MIX if rollout_mix is None and problem == "binpack" else rollout_mix or 0.0
-        if mix and rollout is None and problem == "binpack":
+        rollout_mix = R2_DEFAULT_ROLLOUT_MIX if rollout_mix is None and problem == "binpack" else rollout_mix or 0.0
+        if rollout_mix and rollout is None and problem == "binpack":
             rollout = R2_DEFAULT_ROLLOUT[d]
-        sims = default_simulations(d, search=search, rollout_mix=mix) if n_simulations is None else n_simulations
+        if n_simulations is None:
+            n_simulations = default_simulations(d, search=search, rollout_mix=rollout_mix)
     return R2SearchOptions(
-        n_simulations=sims,
+        n_simulations=n_simulations,
         search=search,
         max_considered_actions=max_considered_actions,
         incumbent=incumbent is not False,
-        rollout_mix=mix,
+        rollout_mix=rollout_mix,
         rollout=rollout,
     )
 
