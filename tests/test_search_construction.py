@@ -15,6 +15,7 @@ from sb3_r2.search.gumbel import gumbel
 from sb3_r2.search.leaf_mixing import mixed_evaluator
 from sb3_r2.search.mcts import SearchOutput, make_search
 from sb3_r2.search.selection import SEARCH_KINDS, SEARCH_SETTINGS, puct, sample_visits, selected_action
+from sb3_r2.search.simulators import network_evaluator
 
 
 def identity(r):
@@ -114,3 +115,24 @@ def test_the_incumbent_is_asked_for_when_the_search_is_built():
     search = make_search(env, feature_evaluator, identity, n_trees=1, n_actions=env.action_space.n, track_incumbent=True)
     game = play_games(search, env, [state], n_simulations=10).games[0]
     assert game.incumbent is not None and game.incumbent[0] >= game.episode_return
+
+
+class _RecordingPolicy:
+    """A stand-in for a set policy: records what it was asked to evaluate."""
+
+    def __init__(self, item_key):
+        self.item_key, self.calls = item_key, []
+
+    def evaluate_numpy(self, actions, masks, items=None):
+        self.calls.append((actions.shape, None if items is None else items.shape))
+        return np.full(masks.shape, 0.5), np.zeros(len(masks))
+
+
+@pytest.mark.parametrize("item_key", [None, "item_features"])
+@pytest.mark.parametrize("n", [1, 3])
+def test_the_network_evaluator_batches_the_leaves_and_their_items(item_key, n):
+    policy = _RecordingPolicy(item_key)
+    obs = [{"actions": np.zeros((4, 10)), "action_mask": np.ones(4, bool), "item_features": np.zeros((5, 3))}] * n
+    priors, values = network_evaluator(policy)(obs, [None] * n, np.zeros(n), np.ones((n, 4), bool))
+    assert priors.shape == (n, 4) and values.shape == (n,)
+    assert policy.calls == [((n, 4, 10), None if item_key is None else (n, 5, 3))]

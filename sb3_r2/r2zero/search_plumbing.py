@@ -12,6 +12,7 @@ import numpy as np
 
 from sb3_r2.search.leaf_mixing import Rollout
 from sb3_r2.search.mcts import BatchedMCTS, make_search, ranked_values
+from sb3_r2.search.simulators import network_evaluator
 
 __all__ = ["R2ZeroSearchPlumbing"]
 
@@ -36,17 +37,7 @@ class R2ZeroSearchPlumbing:
         return ranked_values(returns, threshold=self.reward_buffer.threshold(), max_reward=self.reward_buffer.max_reward)
 
     def _network_evaluator(self):
-        key = self.policy.item_key
-
-        def evaluate(obs: list[Any], states: list[Any], returns: np.ndarray, masks: np.ndarray):
-            # one tree (solve, a single game) evaluates one leaf per call: a view, not np.stack's copy
-            actions = obs[0]["actions"][None] if len(obs) == 1 else np.stack([o["actions"] for o in obs])
-            if key is None:
-                return self.policy.evaluate_numpy(actions, masks)
-            items = obs[0][key][None] if len(obs) == 1 else np.stack([o[key] for o in obs])
-            return self.policy.evaluate_numpy(actions, masks, items)
-
-        return evaluate
+        return network_evaluator(self.policy)
 
     def _make_search(
         self,

@@ -2,7 +2,8 @@
 
 :func:`as_simulator` gives the object the search steps: a :class:`~sb3_r2.common.protocol.SearchableEnv` as it is,
 any other small gymnasium env through :class:`DeepCopySimulator`. :func:`random_rollout_evaluator` is the plain
-MCTS leaf evaluation of the R2 paper's appendix B (uniform priors, one random roll-out per leaf).
+MCTS leaf evaluation of the R2 paper's appendix B (uniform priors, one random roll-out per leaf), and
+:func:`network_evaluator` the evaluation by a set network (the R2 paper's sec. 4.2), in self-play and at inference.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ __all__ = [
     "LeafEvaluator",
     "TerminalValue",
     "as_simulator",
+    "network_evaluator",
     "random_rollout_evaluator",
     "stepped_playout",
 ]
@@ -143,5 +145,24 @@ def random_rollout_evaluator(
                 final[i] = stepped_playout(simulator, state, rng, float(returns[i]))
         priors = masks / np.maximum(masks.sum(axis=1, keepdims=True), 1)
         return priors, terminal_value(final)
+
+    return evaluate
+
+
+def network_evaluator(policy: Any) -> LeafEvaluator:
+    """Leaf evaluation by a set-network policy: its priors and values of the leaves' candidate sets in one batch.
+
+    :param policy: offers ``evaluate_numpy(actions, masks[, items])`` and ``item_key`` (the observation key of the
+        unplaced items it also reads, or ``None``), as :class:`~sb3_r2.r2zero.policies.SetPolicy` does.
+    """
+    key = policy.item_key
+
+    def evaluate(obs: list[Any], states: list[Any], returns: np.ndarray, masks: np.ndarray):
+        # one tree (solve, a single game) evaluates one leaf per call: a view, not np.stack's copy
+        actions = obs[0]["actions"][None] if len(obs) == 1 else np.stack([o["actions"] for o in obs])
+        if key is None:
+            return policy.evaluate_numpy(actions, masks)
+        items = obs[0][key][None] if len(obs) == 1 else np.stack([o[key] for o in obs])
+        return policy.evaluate_numpy(actions, masks, items)
 
     return evaluate
