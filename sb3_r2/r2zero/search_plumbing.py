@@ -12,7 +12,7 @@ import numpy as np
 
 from sb3_r2.search.leaf_mixing import Rollout
 from sb3_r2.search.mcts import BatchedMCTS, make_search, ranked_values
-from sb3_r2.search.simulators import network_evaluator
+from sb3_r2.search.simulators import TerminalValue, network_evaluator
 
 __all__ = ["R2ZeroSearchPlumbing"]
 
@@ -50,13 +50,15 @@ class R2ZeroSearchPlumbing:
         track_incumbent: bool = False,
         rollout: Rollout | None = None,
         rollout_mix: float = 0.0,
+        terminal_value: TerminalValue | None = None,
     ) -> BatchedMCTS:
         """The model's search over ``n_trees`` trees, complete (:func:`~sb3_r2.search.mcts.make_search`); ``None``
-        arguments take the model's settings, ``rollout``/``rollout_mix`` mix roll-outs into the network's values."""
+        arguments take the model's settings, ``rollout``/``rollout_mix`` mix roll-outs into the network's values, and
+        ``terminal_value`` replaces the ranked reward's (:meth:`_terminal_value`) on terminal nodes and roll-outs."""
         return make_search(
             simulator,
             self._network_evaluator(),
-            self._terminal_value,
+            self._terminal_value if terminal_value is None else terminal_value,
             kind=self.search if search is None else search,
             n_trees=n_trees,
             # the simulator's K, which may exceed the model's: the set network scores any number of candidates

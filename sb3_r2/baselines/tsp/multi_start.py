@@ -36,7 +36,7 @@ from sb3_r2.envs.tsp import TSPEnv
 from sb3_r2.envs.tsp.env import make_instance, nearest_neighbour_tour
 from sb3_r2.envs.tsp.tours import check_tour, tour_length
 from sb3_r2.search.game_driver import play_games
-from sb3_r2.search.leaf_mixing import check_mix, mixed_evaluator
+from sb3_r2.search.leaf_mixing import check_mix
 
 __all__ = [
     "N_SYMMETRIES",
@@ -205,12 +205,17 @@ def search_tour(
             perms.append(perm)
             states.append(TSPEnv.initial_state(reference_instance(c)))
     env = TSPEnv(n_cities=n, reward="nn_ratio")
-    tree_search = model._make_search(env, len(states), search=search, max_considered_actions=max_considered_actions)
-    tree_search.terminal_value = _reference_value
     rollout = tsp_rollout(env, improve=improve_rollouts) if mix > 0 else None
-    if rollout is not None:
-        tree_search.evaluate = mixed_evaluator(tree_search.evaluate, rollout, tree_search.terminal_value, mix)
-    tree_search.track_incumbent = True
+    tree_search = model._make_search(
+        env,
+        len(states),
+        search=search,
+        max_considered_actions=max_considered_actions,
+        terminal_value=_reference_value,
+        track_incumbent=True,
+        rollout=rollout,
+        rollout_mix=mix,
+    )
     games = play_games(tree_search, env, states, n_simulations=n_simulations).games
 
     best: tuple[float, np.ndarray, str] | None = None
