@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import pkgutil
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -154,3 +155,72 @@ def test_no_import_circle_even_through_local_or_type_checking_imports():
         if m not in done:
             visit(m)
     assert circles == []
+
+
+@pytest.mark.parametrize("below", ["sb3_r2.baselines", "sb3_r2.envs"])
+def test_the_search_never_imports_the_problems(below):
+    """The search knows no problem: roll-outs and envs come in as objects from the caller that knows them."""
+    offenders = {
+        str(path.relative_to(ROOT)): sorted(n for n in _imports(path) if n == below or n.startswith(below + "."))
+        for path in (ROOT / "search").rglob("*.py")
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+#: the modules whose strings may name project modules: registries of lazily imported entries (a method whose
+#: optional dependency is missing fails only when asked for; a sub-command loads torch only when run)
+REGISTRY_MODULES = {
+    "__init__.py",
+    "baselines/__init__.py",
+    "baselines/tsp/__init__.py",
+    "experiments/cli.py",
+    "zoo/cli.py",
+}
+_MODULE_STRING = re.compile(r"^sb3_r2\.\w+(\.\w+)*(:\w+)?$")
+
+
+def _module_strings(path: Path) -> list[str]:
+    """The string constants of ``path`` (docstrings aside) that name a project module, ``"sb3_r2.x.y"`` or
+    ``"sb3_r2.x.y:attr"``: what ``importlib.import_module`` (or gym's ``"module:Env"`` ids) would import."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    docstrings = {
+        id(node.body[0].value)
+        for node in ast.walk(tree)
+        if isinstance(node, (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))
+        and node.body
+        and isinstance(node.body[0], ast.Expr)
+        and isinstance(node.body[0].value, ast.Constant)
+    }
+    return [
+        node.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant)
+        and isinstance(node.value, str)
+        and id(node) not in docstrings
+        and _MODULE_STRING.match(node.value)
+    ]
+
+
+def test_only_registry_modules_name_project_modules_in_strings():
+    """An import by string is an arrow no import test sees: only the registries hold them."""
+    offenders = {
+        str(p.relative_to(ROOT)): _module_strings(p)
+        for p in ROOT.rglob("*.py")
+        if str(p.relative_to(ROOT)) not in REGISTRY_MODULES
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+@pytest.mark.parametrize(
+    ("source", "found"),
+    [
+        ('import importlib\nimportlib.import_module("sb3_r2.baselines.ep_rollout")\n', ["sb3_r2.baselines.ep_rollout"]),
+        ('ROUTE = {"ep": "sb3_r2.baselines.ep_rollout:EpRollout"}\n', ["sb3_r2.baselines.ep_rollout:EpRollout"]),
+        ("def f():\n    \"\"\"Uses sb3_r2.envs.binpack.\"\"\"\n    return 'sb3_r2.envs.binpack'\n", ["sb3_r2.envs.binpack"]),
+        ('"""See sb3_r2.search.mcts."""\nX = "sb3_r2"\nY = "sb3_r2.search is here"\n', []),
+    ],
+)
+def test_module_strings_are_found(tmp_path, source, found):
+    path = tmp_path / "m.py"
+    path.write_text(source, encoding="utf-8")
+    assert _module_strings(path) == found

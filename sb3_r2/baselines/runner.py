@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import importlib
 import os
 import signal
 import sys
@@ -21,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_r2.baselines import METHODS, SolveOptions, get_method, method_defaults
+from sb3_r2.baselines import BATCH_METHODS, SolveOptions, get_method, method_defaults
 from sb3_r2.common.files import check_input_file, check_writable
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
 from sb3_r2.common.locking import exclusive_lock
@@ -140,16 +139,11 @@ def _solve_one(method: str, dim: int, opts: SolveOptions, iid: str, items: np.nd
     return Solution(iid, np.asarray(res.positions), np.asarray(res.sizes), reward, seconds, dict(res.extra))
 
 
-#: methods that also solve many instances together, in lockstep (``opts.trees`` of them): their batch function, in the
-#: method's module, ``solve_batch(items_list, dim, opts) -> list[SolveResult]``, giving the same packings
-_BATCH_FUNCTIONS: dict[str, str] = {"r2": "solve_r2_batch"}
-
-
 def _batch_size(method: str, opts: SolveOptions) -> int:
     trees = 1 if opts.trees is None else opts.trees
     if isinstance(trees, bool) or not isinstance(trees, (int, np.integer)) or trees < 1:
         raise ValueError(f"trees must be an integer >= 1, got {trees!r}")
-    return int(trees) if method in _BATCH_FUNCTIONS else 1
+    return int(trees) if method in BATCH_METHODS else 1
 
 
 def _solve_batch(method: str, dim: int, opts: SolveOptions, ids: list[str], items: list[np.ndarray]) -> list[Solution]:
@@ -157,9 +151,9 @@ def _solve_batch(method: str, dim: int, opts: SolveOptions, ids: list[str], item
     batch's time divided by its size (the throughput view: the instances were solved side by side)."""
     if len(items) == 1:
         return [_solve_one(method, dim, opts, ids[0], items[0])]
-    module = importlib.import_module(METHODS[method].split(":")[0])
+    solve_batch = get_method(method, batch=True)
     t0 = time.perf_counter()
-    results = getattr(module, _BATCH_FUNCTIONS[method])([np.asarray(x) for x in items], dim, opts)
+    results = solve_batch([np.asarray(x) for x in items], dim, opts)
     seconds = (time.perf_counter() - t0) / len(items)
     out = []
     for iid, it, res in zip(ids, items, results):
@@ -172,10 +166,10 @@ def _solve_batch(method: str, dim: int, opts: SolveOptions, ids: list[str], item
 
 
 def _warm_up(method: str, dim: int, opts: SolveOptions) -> None:
-    """Solve a two-item instance, untimed and discarded, so that the first timed instance of a process does not
-    pay for loading a model file or compiling the env's kernels (the model is cached per process)."""
+    """With options whose defaults are filled in (:func:`~sb3_r2.baselines.method_defaults`), solve a two-item
+    instance, untimed and discarded, so that the first timed instance of a process does not pay for loading a model
+    file or compiling the env's kernels (the model is cached per process)."""
     items = np.ones((2, dim), dtype=np.int64)
-    opts = method_defaults(method, opts, dim=dim)
     get_method(method)(items, dim, replace(opts, simulations=min(opts.simulations, 4)))
 
 
@@ -242,7 +236,7 @@ def solve_instances(
     :raises RuntimeError: if a method returns an infeasible packing (a bug: never written to a file).
     """
     get_method(method)  # an unknown method or a missing extra fails here, before any process starts
-    opts = resolve_model(method, instances, opts)
+    opts = resolve_model(method, instances, method_defaults(method, opts, dim=instances.dim))
     # once here, before the progress bar (a method refusing the dimension fails in one line), and before any worker:
     # an error a worker's initializer raises (a refused model file) reaches the parent only as BrokenProcessPool,
     # without its message

@@ -30,9 +30,9 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from sb3_r2.search.expert_selfplay import expert_evaluator
-from sb3_r2.search.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
+from sb3_r2.search.game_driver import GameRecord, Move, play_games
 from sb3_r2.search.mcts import as_simulator, make_search, ranked_values
-from sb3_r2.search.network_evaluator import network_evaluator
+from sb3_r2.search.simulators import network_evaluator
 
 __all__ = [
     "Chunk",
@@ -214,8 +214,8 @@ class GameWorker:
         search = make_search(
             self.sim, evaluate, terminal, n_trees=len(chunk.starts), n_actions=self.n_actions, rng=rng, **spec.search
         )
-        # as R2Zero in-process: Gumbel plays the search's (sampled) choice, PUCT samples the visit counts
-        choose = selected_action if spec.search.get("kind") == "gumbel" else sample_visits(rng, spec.temperature)
+        # as R2Zero in-process: the search's own self-play rule
+        choose = search.selection.move_rule(rng, spec.temperature)
         moves: list[list[Move]] = [[] for _ in chunk.starts]
 
         def on_move(move: Move) -> None:

@@ -10,8 +10,9 @@ from typing import Any
 
 import numpy as np
 
+from sb3_r2.search.leaf_mixing import Rollout
 from sb3_r2.search.mcts import BatchedMCTS, make_search, ranked_values
-from sb3_r2.search.network_evaluator import network_evaluator
+from sb3_r2.search.simulators import TerminalValue, network_evaluator
 
 __all__ = ["R2ZeroSearchPlumbing"]
 
@@ -46,12 +47,18 @@ class R2ZeroSearchPlumbing:
         c_puct: float | None = None,
         search: str | None = None,
         max_considered_actions: int | None = None,
+        track_incumbent: bool = False,
+        rollout: Rollout | None = None,
+        rollout_mix: float = 0.0,
+        terminal_value: TerminalValue | None = None,
     ) -> BatchedMCTS:
-        """The model's search over ``n_trees`` trees; ``None`` arguments take the model's settings."""
+        """The model's search over ``n_trees`` trees, complete (:func:`~sb3_r2.search.mcts.make_search`); ``None``
+        arguments take the model's settings, ``rollout``/``rollout_mix`` mix roll-outs into the network's values, and
+        ``terminal_value`` replaces the ranked reward's (:meth:`_terminal_value`) on terminal nodes and roll-outs."""
         return make_search(
             simulator,
             self._network_evaluator(),
-            self._terminal_value,
+            self._terminal_value if terminal_value is None else terminal_value,
             kind=self.search if search is None else search,
             n_trees=n_trees,
             # the simulator's K, which may exceed the model's: the set network scores any number of candidates
@@ -62,4 +69,7 @@ class R2ZeroSearchPlumbing:
             max_considered_actions=self.max_considered_actions if max_considered_actions is None else max_considered_actions,
             gumbel_scale=self.gumbel_scale,
             rng=self._rng,
+            track_incumbent=track_incumbent,
+            rollout=rollout,
+            rollout_mix=rollout_mix,
         )

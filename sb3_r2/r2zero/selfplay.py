@@ -19,7 +19,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from sb3_r2.common.distributed import FrozenRankedValue, WorkerSpec
 from sb3_r2.common.monitor_rows import env_monitors, record_episode
 from sb3_r2.r2zero.selfplay_iteration import SelfPlayIteration
-from sb3_r2.search.game_driver import GameRecord, Move, play_games, sample_visits, selected_action
+from sb3_r2.search.game_driver import GameRecord, Move, play_games
 
 __all__ = ["R2ZeroSelfPlay"]
 
@@ -170,8 +170,8 @@ class R2ZeroSelfPlay:
         def on_move(move: Move) -> bool:
             return self._count_move(callback, move.action, move.reward, move.done, move.info)
 
-        # Gumbel: the Gumbel draw already samples the move (Danihelka et al. 2022); PUCT samples the visit counts
-        choose = selected_action if self.search == "gumbel" else sample_visits(self._rng, self.temperature)
+        # the search's own self-play rule: Gumbel plays its (sampled) choice (Danihelka et al. 2022), PUCT samples visits
+        choose = search.selection.move_rule(self._rng, self.temperature)
         item_key = self.policy.item_key
         result = play_games(
             search,
