@@ -18,7 +18,7 @@ import os
 import signal
 from typing import Any
 
-__all__ = ["STOP_SIGNALS", "late_signal_line", "mark_command_process", "restore_handlers"]
+__all__ = ["STOP_SIGNALS", "is_interrupt", "late_signal_line", "mark_command_process", "restore_handlers"]
 
 #: the signals a command stops on: Ctrl-C, and ``kill``'s default
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -43,3 +43,20 @@ def late_signal_line(command: str, signum: int, written: str | os.PathLike) -> s
     """The line of a command that a signal reached during its last writes, which completed: ``"sb3-r2 solve: SIGTERM
     came once the work was done; wrote o.json whole"`` (the command then exits 0)."""
     return f"sb3-r2 {command}: {signal.Signals(signum).name} came once the work was done; wrote {os.fspath(written)} whole"
+
+
+def is_interrupt(e: BaseException) -> bool:
+    """Whether ``e`` is a Ctrl-C, or an error raised because of one: a KeyboardInterrupt raised while numba's
+    dispatcher runs a compiled function comes out as ``SystemError: CPUDispatcher(...) returned a result with an
+    exception set``, the KeyboardInterrupt as its cause."""
+    seen: set[int] = set()
+    todo: list[BaseException] = [e]
+    while todo:
+        x = todo.pop()
+        if id(x) in seen:
+            continue
+        seen.add(id(x))
+        if isinstance(x, KeyboardInterrupt):
+            return True
+        todo += [c for c in (x.__cause__, x.__context__) if c is not None]
+    return False

@@ -41,7 +41,7 @@ from sb3_r2.baselines.runner import (
 )
 from sb3_r2.common.disk_space import DiskFullError, disk_full_message, is_disk_full
 from sb3_r2.common.files import check_writable
-from sb3_r2.common.interrupts import STOP_SIGNALS, late_signal_line, mark_command_process
+from sb3_r2.common.interrupts import STOP_SIGNALS, is_interrupt, late_signal_line, mark_command_process
 from sb3_r2.common.workers import check_jobs, cpu_count
 from sb3_r2.envs.generator import GENERATORS, check_generator, generate_set
 from sb3_r2.envs.instances import (
@@ -68,23 +68,6 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 
 class CliError(Exception):
     """An error reported as one line on stderr, exit status 2."""
-
-
-def _is_interrupt(e: BaseException) -> bool:
-    """Whether ``e`` is a Ctrl-C, or an error raised because of one: a KeyboardInterrupt raised while numba's
-    dispatcher runs a compiled function comes out as ``SystemError: CPUDispatcher(...) returned a result with an
-    exception set``, the KeyboardInterrupt as its cause."""
-    seen: set[int] = set()
-    todo: list[BaseException] = [e]
-    while todo:
-        x = todo.pop()
-        if id(x) in seen:
-            continue
-        seen.add(id(x))
-        if isinstance(x, KeyboardInterrupt):
-            return True
-        todo += [c for c in (x.__cause__, x.__context__) if c is not None]
-    return False
 
 
 def add_solve_options(
@@ -323,7 +306,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
             if is_disk_full(e) and not isinstance(e, DiskFullError):
                 left = f"solved instances are kept in {part}, the same command resumes" if os.path.exists(part) else ""
                 raise DiskFullError(f"{disk_full_message(e)}; {left or 'nothing was written'}", e.errno) from None
-            if not (interrupted or _is_interrupt(e)):
+            if not (interrupted or is_interrupt(e)):
                 raise
             for sig in STOP_SIGNALS:  # a second Ctrl-C does not cut the message short (the handlers are restored after)
                 signal.signal(sig, signal.SIG_IGN)
@@ -437,7 +420,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"sb3-r2 {args.command}: error: {disk_full_message(e)}", file=sys.stderr)  # a full disk: not bad input
         return 1
     except BaseException as e:
-        if not _is_interrupt(e):
+        if not is_interrupt(e):
             raise
         print(f"sb3-r2 {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -12,7 +12,7 @@ from sb3_r2.baselines import SolveOptions
 from sb3_r2.baselines.runner import recording_interrupts
 from sb3_r2.baselines.tsp.runner import solve_tsp_to_file
 from sb3_r2.common.files import check_writable
-from sb3_r2.common.interrupts import STOP_SIGNALS, late_signal_line
+from sb3_r2.common.interrupts import STOP_SIGNALS, is_interrupt, late_signal_line
 from sb3_r2.envs.tsp import MAX_CITIES, MIN_CITIES, TSPInstanceSet, generate_coords, load_tsp_instances, save_tsp_instances
 
 __all__ = ["generate_tsp", "solve_tsp"]
@@ -40,13 +40,11 @@ def solve_tsp(args: argparse.Namespace, opts: SolveOptions) -> int:
     instances = load_tsp_instances(args.instances)
     # as bin packing's solve: Ctrl-C and SIGTERM end it with one line and 130/143 while it solves, and a signal during
     # the final write waits for it (then the run succeeded: the file is whole)
-    from sb3_r2.experiments.cli import _is_interrupt
-
     with recording_interrupts() as interrupted:
         try:
             sols = solve_tsp_to_file(args.out, instances, args.method, opts, progress=not args.quiet and len(instances) > 1)
         except BaseException as e:
-            if not (interrupted or _is_interrupt(e)):
+            if not (interrupted or is_interrupt(e)):
                 raise
             for sig in STOP_SIGNALS:  # a second Ctrl-C does not cut the message short
                 signal.signal(sig, signal.SIG_IGN)
