@@ -37,12 +37,21 @@ Example (the preview in docs/results.md)::
 uniformly in ``[--edge-min, --edge-max]``, default ``[2, 15]``, a side-30 scale; :mod:`sb3_r2.envs.generator`), in
 a folder of its own. On those, 1.0 is out of reach, so the report adds each method's mean volume utilisation (items'
 volume over the bin's, from the placements) in a table of its own, below the rewards.
+
+On those instances the optimum is unknown too, so the script also proves a **lower bound** ``C_lb`` on every
+instance's cost (:func:`sb3_r2.baselines.cost_bounds.proved_bound`: the least integer bin that passes the volume,
+fit and "large items are stacked" tests, raised by CP-SAT refuting the cheapest such bins within ``--bound-time``
+deterministic seconds, one worker), kept per cell in ``DIR/bounds/{d}d_{n}.json`` (resumable). The report adds the
+reward's upper bound ``C*/C_lb`` and each method's mean gap to it, ``1 - C_lb/C`` (how much cost any method could
+still save at most), with a method's ``cpsat`` bounds joining where it ran. A packing cheaper than the bound would be
+a bug: the run stops on it.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import math
 import os
 import sys
 import time
@@ -51,7 +60,9 @@ from dataclasses import replace
 import numpy as np
 
 from sb3_r2.baselines import SolveOptions, score, utilisation
+from sb3_r2.baselines.cost_bounds import DEFAULT_BOUND_TIME, bounds_to_file
 from sb3_r2.baselines.runner import solve_to_file
+from sb3_r2.envs.costs import ideal_cost, packing_cost, total_volume
 from sb3_r2.envs.generator import check_generator, generator_header
 from sb3_r2.envs.instances import load_solutions
 from sb3_r2.experiments.benchmark import test_set
@@ -103,12 +114,47 @@ def _generator(args: argparse.Namespace) -> dict | None:
     return generator_header("uniform", edge_min=args.edge_min, edge_max=args.edge_max)
 
 
+def _bound_time(args: argparse.Namespace) -> float | None:
+    """``--bound-time``, or its default: :data:`~sb3_r2.baselines.cost_bounds.DEFAULT_BOUND_TIME` on ``--generator
+    uniform``, no bound on the cut sets (their ideal square/cube is reachable, the bound says nothing more)."""
+    if args.bound_time is not None:
+        return args.bound_time
+    return DEFAULT_BOUND_TIME if args.generator == "uniform" else None
+
+
+def add_bounds(rows: list[dict], inst, bounds: dict[str, dict], solutions: dict[str, dict]) -> None:
+    """Give each row of ``inst``'s cell its instance's ``lower_bound`` (the proved one, or a CP-SAT solution's
+    ``bound`` where higher) and the reward's upper bound ``reward_bound = C*/C_lb``, in place.
+
+    :param solutions: per method, ``{instance id: Solution}`` of the cell.
+    :raises RuntimeError: a feasible packing costs less than its instance's bound (a bug in a bound or a method).
+    """
+    lbs = {iid: float(b["bound"]) for iid, b in bounds.items()}
+    for sols in solutions.values():
+        for iid, s in sols.items():
+            if s.extra.get("bound") is not None and iid in lbs:
+                lbs[iid] = max(lbs[iid], math.ceil(float(s.extra["bound"]) - 1e-9))  # costs are integers
+    for label, sols in solutions.items():
+        for iid, s in sols.items():
+            cost = packing_cost(s.positions, s.sizes)
+            if iid in lbs and score(s) > 0 and cost < lbs[iid] - 1e-9:
+                raise RuntimeError(f"{label} packs {iid} at cost {cost}, below its proved bound {lbs[iid]}")
+    ideal = {iid: ideal_cost(total_volume(items), inst.dim) for iid, items in zip(inst.ids, inst.items)}
+    for r in rows:
+        if r["dim"] == inst.dim and r["instance"] in lbs:
+            r["lower_bound"] = lbs[r["instance"]]
+            r["reward_bound"] = ideal[r["instance"]] / lbs[r["instance"]]
+
+
 def run_cells(args: argparse.Namespace) -> list[dict]:
-    """Solve every (cell, method) not yet finished; the per-instance rows of every finished one."""
+    """Solve every (cell, method) not yet finished, then bound every instance's cost (:func:`_bound_time`); the
+    per-instance rows of every finished (cell, method)."""
     rows = []
+    bound_time = _bound_time(args)
     for dim, n in args.cells:
         inst = test_set(args.out, dim, n, args.count, args.seed, SIDE, _generator(args))
         r2_seconds = None
+        first, cell_sols = len(rows), {}
         for label in args.methods:
             method, extra, timed = METHODS[label]
             if dim == 3 and label in TWO_D_ONLY:
@@ -129,6 +175,7 @@ def run_cells(args: argparse.Namespace) -> list[dict]:
                 solve_to_file(path, inst, method, opts, progress=not args.quiet, jobs=args.jobs)
                 print(f"{dim}D-{n} {label}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
             sols = load_solutions(path)[2]
+            cell_sols[label] = {s.id: s for s in sols}
             if label == args.reference:
                 r2_seconds = max(0.1, float(np.mean([s.seconds for s in sols])))
             rows += [
@@ -136,6 +183,11 @@ def run_cells(args: argparse.Namespace) -> list[dict]:
                 | {"utilisation": utilisation(s)}
                 for s in sols
             ]
+        if bound_time is not None:
+            t0 = time.process_time()
+            bounds = bounds_to_file(os.path.join(args.out, "bounds", f"{dim}d_{n}.json"), inst, bound_time)
+            print(f"{dim}D-{n} bounds: {time.process_time() - t0:.0f} CPU s", file=sys.stderr, flush=True)
+            add_bounds(rows[first:], inst, bounds, cell_sols)
     return rows
 
 
@@ -199,6 +251,8 @@ def report(rows: list[dict], count: int, reference: str = "r2", generator: dict 
             lines.append(f"| {m} | " + " | ".join(out) + " |")
         if any("utilisation" in r for r in rows if r["dim"] == dim):
             lines += _utilisation_table(rows, dim, sizes, methods)
+        if any("reward_bound" in r for r in rows if r["dim"] == dim):
+            lines += _bound_table(rows, dim, sizes, methods)
         lines += ["", f"{reference} against each method, wins / ties / losses per instance", ""]
         header = f"| {reference} against | " + " | ".join(f"{n} items" for n in sizes) + " |"
         lines += [header, "|---" * (len(sizes) + 1) + "|"]
@@ -226,6 +280,32 @@ def _utilisation_table(rows: list[dict], dim: int, sizes: list[int], methods: li
     for m in [m for m in methods if any((n, m) in got for n in sizes)]:  # --stored rows may hold none
         cells = [np.array(got[(n, m)]) if (n, m) in got else None for n in sizes]
         lines.append(f"| {m} | " + " | ".join("" if u is None else f"{u.mean():.3f} (± {u.std():.3f})" for u in cells) + " |")
+    return lines
+
+
+def _bound_table(rows: list[dict], dim: int, sizes: list[int], methods: list[str]) -> list[str]:
+    """Lines of the table of the reward's upper bound ``C*/C_lb`` per size and of each method's mean gap to it."""
+    ub: dict[int, dict[str, float]] = {}
+    gaps: dict[tuple, list[float]] = {}
+    for r in rows:
+        if r["dim"] == dim and "reward_bound" in r:
+            ub.setdefault(r["n_items"], {})[r["instance"]] = r["reward_bound"]
+            # 1 - C_lb/C for a packing; 1 for a solver's fallback (reward 0)
+            gaps.setdefault((r["n_items"], r["method"]), []).append(1.0 - r["reward"] / r["reward_bound"])
+    lines = ["", "lower bound: mean (± std) upper bound `C*/C_lb` on the reward, then each method's mean gap "
+             "`1 - C_lb/C` to the bound (± std) · instances at the bound", ""]
+    lines += ["| | " + " | ".join(f"{n} items" for n in sizes) + " |", "|---" * (len(sizes) + 1) + "|"]
+    cells = []
+    for n in sizes:
+        u = np.array(list(ub.get(n, {}).values()))
+        cells.append(f"{u.mean():.3f} (± {u.std():.3f}), {len(u)} instances" if len(u) else "")
+    lines.append("| `C*/C_lb` | " + " | ".join(cells) + " |")
+    for m in [m for m in methods if any((n, m) in gaps for n in sizes)]:
+        out = []
+        for n in sizes:
+            g = np.array(gaps.get((n, m), []))
+            out.append(f"{g.mean():.3f} (± {g.std():.3f}) · {int(np.sum(g <= 1e-9))}" if len(g) else "")
+        lines.append(f"| {m} | " + " | ".join(out) + " |")
     return lines
 
 
@@ -278,6 +358,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--edge-min", type=int, default=EDGES[0], help=f"--generator uniform: least edge (default: {EDGES[0]})")
     p.add_argument("--edge-max", type=int, default=EDGES[1], help=f"--generator uniform: largest edge (default: {EDGES[1]})")
+    p.add_argument(
+        "--bound-time",
+        type=float,
+        default=None,
+        help="CP-SAT's deterministic seconds per instance for the cost's lower bound, 0: the combinatorial bound alone "
+        f"(default: {DEFAULT_BOUND_TIME} with --generator uniform, no bound on cut instances)",
+    )
     p.add_argument("--seed", type=int, default=0, help="the benchmark's --seed (default: 0)")
     p.add_argument("--workers", type=int, default=1, help="CP-SAT workers (default: 1, one core as R2)")
     p.add_argument("--jobs", type=int, default=1, help="instances solved side by side (default: 1)")
@@ -291,6 +378,8 @@ def main(argv: list[str] | None = None) -> int:
         "cells join the report, a method this run also played as METHOD@stored",
     )
     args = p.parse_args(argv)
+    if args.bound_time is not None and not (0 <= args.bound_time < float("inf")):
+        p.error(f"--bound-time must be a number >= 0, got {args.bound_time}")
     if args.generator == "uniform":
         try:
             check_generator("uniform", 2, 1, edge_min=args.edge_min, edge_max=args.edge_max)
