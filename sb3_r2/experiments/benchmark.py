@@ -32,6 +32,11 @@ random roll-outs), plus 6 x 20 minutes of training; see docs/results.md for the 
 ``--jobs J`` solves a cell's instances in ``J`` processes (CP-SAT's cells in at most ``cores // workers``,
 so ``--jobs 2`` on 2 cores runs CP-SAT one instance at a time with both cores); ``--methods``, ``--sizes``
 and ``--count`` cut it down.
+
+``--generator uniform --edge-min A --edge-max B`` (or ``mixed``; :mod:`sb3_r2.experiments.family_flags`) runs the
+cells on instances of that family instead (recorded in the instance files, checked on resume). Models trained per
+size are cut ones, so a family other than ``cut`` needs ``--train-budget 0`` (the nearest shipped model, one of the
+instances' family first) or ``--model``.
 """
 
 from __future__ import annotations
@@ -59,6 +64,7 @@ from sb3_r2.envs.instances import (
 )
 from sb3_r2.experiments.argtypes import non_negative_float, positive_int
 from sb3_r2.experiments.cli import add_solve_options, options_from_args
+from sb3_r2.experiments.family_flags import add_family_arguments, family_from_args
 from sb3_r2.experiments.figures import box_plot, packing_figure, packing_pictures
 
 __all__ = ["add_arguments", "collect_rows", "run", "run_benchmark", "write_head_to_head"]
@@ -86,6 +92,7 @@ def _cell_seed(seed: int, dim: int, n: int) -> int:
 
 #: the options that define a folder's cells: resuming a folder with other values would mix two experiments
 CELL_SETTINGS = ("seed", "side", "simulations", "support", "starts", "beam", "time_limit", "model")
+CELL_SETTINGS += ("generator", "edge_min", "edge_max")  # a folder of earlier versions has none of them: cut
 
 
 def check_settings(out: str, settings: dict) -> None:
@@ -154,6 +161,7 @@ def run_benchmark(
     train_simulations: int = 32,
     jobs: int = 1,
     progress: bool = True,
+    generator: dict | None = None,
 ) -> list[dict]:
     """Run (or resume) every cell and return the per-instance rows of every finished cell in ``out``
     (:func:`collect_rows`: also those of earlier invocations).
@@ -167,11 +175,15 @@ def run_benchmark(
     :param train_simulations: simulations per self-play move while training.
     :param jobs: processes solving a cell's instances side by side (:func:`sb3_r2.baselines.runner.solve_instances`);
         CP-SAT's cells use fewer when ``jobs`` times its workers would exceed the cores (:func:`cell_jobs`).
+    :param generator: the instances' family (:func:`sb3_r2.envs.generator.generator_header`); ``None``: cut from
+        ``side``. Per-size training (``train_budget``) makes cut models, so another family needs ``train_budget=0``.
+    :raises ValueError: another family with per-size training.
     """
+    check_family_training(generator, train_budget, opts.model, methods)
 
     for dim in dims:
         for n in sizes:
-            inst = test_set(out, dim, n, count, seed, side)
+            inst = test_set(out, dim, n, count, seed, side, generator)
             r2_seconds = None
             model_opts = opts
             if opts.model is None and train_budget > 0 and USES_R2_MODEL & set(methods) and not _shipped_for(dim, n, side):
@@ -204,6 +216,20 @@ def run_benchmark(
                     sols = sols if sols is not None else load_solutions(path)[2]
                     r2_seconds = float(np.mean([s.seconds for s in sols]))
     return collect_rows(out)
+
+
+def check_family_training(generator: dict | None, train_budget: float, model: str | None, methods: list[str]) -> None:
+    """Refuse per-size training on a family other than ``cut`` (it would train cut models for those cells).
+
+    :raises ValueError: one line naming the flags that avoid it.
+    """
+    if generator is None or generator["name"] == "cut" or train_budget <= 0 or model is not None:
+        return
+    if USES_R2_MODEL & set(methods):
+        raise ValueError(
+            f"--generator {generator['name']}: per-size training makes cut models; pass --train-budget 0 (the nearest "
+            "shipped model, of the instances' family first) or --model"
+        )
 
 
 def _shipped_for(dim: int, n: int, side: int) -> bool:
@@ -405,6 +431,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=DEFAULT_SIDE,
         help=f"side of the square/cube cut into items (default: {DEFAULT_SIDE}, the paper's fig. 5; 10: earlier runs)",
     )
+    add_family_arguments(p)
     p.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=sorted(METHODS), metavar="METHOD")
     # --time-limit takes seconds or "match-r2" here
     add_solve_options(
@@ -438,6 +465,12 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"nothing to run: {', '.join(args.methods)} runs on 2D only; add --dims 2 or other --methods")
     opts = options_from_args(args)
     opts = replace(opts, time_limit=None)
+    generator = None
+    if args.generator != "cut" or args.edge_min is not None or args.edge_max is not None:
+        for dim in args.dims:
+            for n in args.sizes:
+                generator = family_from_args(args, dim, n, args.side)
+    check_family_training(generator, args.train_budget, opts.model, args.methods)
     os.makedirs(args.out, exist_ok=True)
     check_settings(args.out, {k: getattr(args, k) for k in CELL_SETTINGS})
     rows = run_benchmark(
@@ -454,6 +487,7 @@ def run(args: argparse.Namespace) -> int:
         train_clock=args.train_clock,
         train_simulations=args.train_simulations,
         jobs=args.jobs,
+        generator=generator,
     )
     print(write_tables(args.out, rows))
     head_to_head = write_head_to_head(args.out, rows)

@@ -1,9 +1,11 @@
 """Train an R2Zero model (Algorithm 1 of the R2 paper) on a bin-packing env or ``TSP-v0`` and save it.
 
 Example: ``sb3-r2 train --env BinPack2D-v0 --n-items 10 --percentile 75 --simulations 300 --total-timesteps 100000
---save model.zip``. ``--percentile none`` trains Rank-Free; ``--wandb`` logs to Weights & Biases (every
-logged scalar, tensorboard under ``runs/{run.id}``, the model uploaded from ``models/{run.id}``, and the periodic
-evaluation on a fixed test set, ``--eval-every``, with its packings as ``wandb.Image`` s; docs/ecosystem.md).
+--save model.zip``. ``--generator uniform --edge-min 2 --edge-max 15`` trains on instances without a perfect
+packing (:mod:`.family_flags`; the model's ``trained_on`` records the family). ``--percentile none`` trains
+Rank-Free; ``--wandb`` logs to Weights & Biases (every logged scalar, tensorboard under ``runs/{run.id}``, the model
+uploaded from ``models/{run.id}``, and the periodic evaluation on a fixed test set, ``--eval-every``, with its
+packings as ``wandb.Image`` s; docs/ecosystem.md).
 
 Nothing of an interrupted run is lost. After every iteration (``--checkpoint-every``) the model, the replay
 ``D`` and a progress record go to ``NAME.ckpt/`` next to ``--save NAME.zip``, each file written whole
@@ -32,6 +34,7 @@ from sb3_r2.common.checkpoint import IterationCheckpoint, TrainingCheckpoint
 from sb3_r2.common.files import check_writable, check_writable_folder
 from sb3_r2.common.interrupts import STOP_SIGNALS, restore_handlers
 from sb3_r2.experiments.argtypes import ARG_TYPES, non_negative_float, non_negative_int, positive_int
+from sb3_r2.experiments.family_flags import add_family_arguments, family_from_args, family_from_record, family_record
 from sb3_r2.experiments.train_env import (
     DEFAULT_ENV,
     add_tsp_arguments,
@@ -54,6 +57,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     e.add_argument("--env", default=None, help=f"environment id (default: {DEFAULT_ENV})")
     e.add_argument("--n-items", type=positive_int, default=10, help="items per instance (default: 10)")
     e.add_argument("--side", type=positive_int, default=10, help="side of the square/cube cut into items (default: 10)")
+    add_family_arguments(e)
     add_tsp_arguments(e)
     a = p.add_argument_group("R2Zero (paper defaults, sec. 5)")
     a.add_argument("--total-timesteps", type=positive_int, required=True, help="moves to play in total")
@@ -208,16 +212,19 @@ def _eval_callback(args: argparse.Namespace, env: Any, every: int, *, wandb_run:
     import numpy as np
 
     from sb3_r2.common.evaluation import PackingEvalCallback
-    from sb3_r2.envs import generate, load_instances
+    from sb3_r2.envs import load_instances
+    from sb3_r2.envs.generator import generate_set, generator_header
 
     base = env.unwrapped
     if args.eval_instances is not None:
         instances: Any = load_instances(args.eval_instances)
         if instances.dim != base.dim:
             raise ValueError(f"--eval-instances {args.eval_instances}: {instances.dim}D instances, the env is {base.dim}D")
-    else:
+    else:  # of the env's family (cut: the same sets as before the family existed)
         rng = np.random.default_rng(args.eval_seed)
-        instances = [generate(base.dim, base.n_items, base.side, rng) for _ in range(args.eval_episodes)]
+        family = [getattr(base, k, None) for k in ("generator", "edge_min", "edge_max")]
+        header = generator_header(family[0] or "cut", base.side, family[1], family[2])
+        instances = generate_set(header, base.dim, base.n_items, args.eval_episodes, rng)
     eval_env = gym.make(
         env.spec, n_items=base.n_items, side=base.side, max_candidates=base.max_candidates, render_mode="rgb_array"
     )
@@ -373,8 +380,13 @@ def run(args: argparse.Namespace) -> int:
         # the checkpoint's env wins, as its model's settings do
         env_, n_items, side = settings_from_record(record, args.env, record_path)
         args.env, args.n_items, args.side = env_, n_items or args.n_items, side or args.side
+        family_from_record(record, args, record_path)
     args.env = args.env or DEFAULT_ENV
-    env = make_train_env(args.env, args.n_items, args.side, args.tsp_reward)
+    family = None
+    if args.generator != "cut" or args.edge_min is not None or args.edge_max is not None:
+        # dim 3 checks the flags the most loosely (mixed: n_items <= side**dim); the env checks its own dimension
+        family = family_from_args(args, 3, args.n_items, args.side)
+    env = make_train_env(args.env, args.n_items, args.side, args.tsp_reward, family)
     tb = args.tensorboard_log
     callbacks: list[Any] = []
     run_ = None
@@ -446,6 +458,7 @@ def run(args: argparse.Namespace) -> int:
     def write_checkpoint(m: Any) -> None:
         now = {clock: spent[clock] + f() - t0[clock] for clock, f in CLOCKS.items()}
         extra = {"env": args.env, "n_items": args.n_items, "side": args.side, "total_timesteps": args.total_timesteps}
+        extra |= family_record(family) if family is not None else {}
         checkpoint.write(m, {**extra, "cpu_s": now["cpu"], "wall_s": now["wall"]})
 
     if args.checkpoint_every:

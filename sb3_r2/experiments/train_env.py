@@ -69,9 +69,12 @@ def spent_from_record(record: dict[str, Any], clocks: Any, path: str | os.PathLi
     return spent
 
 
-def make_train_env(env: str, n_items: int, side: int, tsp_reward: str) -> Any:
+def make_train_env(env: str, n_items: int, side: int, tsp_reward: str, family: dict[str, Any] | None = None) -> Any:
     """``gym.make`` of ``env`` (this package's envs registered first) with the train flags: ``n_items`` are
     cities on ``TSP-v0``, which takes no ``side``.
+
+    :param family: a bin-packing instance family other than ``cut`` (:func:`~sb3_r2.envs.generator.generator_header`),
+        given to the env as its ``generator``, ``edge_min`` and ``edge_max``.
 
     :raises ValueError: an unknown id, a module that does not import, or an env that takes no such settings; one line.
     """
@@ -88,7 +91,11 @@ def make_train_env(env: str, n_items: int, side: int, tsp_reward: str) -> Any:
         raise ValueError(f"--env {env}: {e}") from None
     kwargs: dict[str, Any] = {"n_items": n_items, "side": side}
     if spec is gym.registry.get("TSP-v0"):
+        if family is not None:
+            raise ValueError(f"--generator {family['name']} is a bin-packing family; TSP-v0 draws its own cities")
         kwargs = {"n_cities": n_items, "reward": tsp_reward}
+    elif family is not None:
+        kwargs |= {"generator": family["name"], "edge_min": family.get("edge_min"), "edge_max": family.get("edge_max")}
     try:
         return gym.make(env_id, **kwargs)
     except TypeError as e:  # an env of another kind: it takes no n_items/side
