@@ -144,6 +144,7 @@ def add_bounds(rows: list[dict], inst, bounds: dict[str, dict], solutions: dict[
         if r["dim"] == inst.dim and r["instance"] in lbs:
             r["lower_bound"] = lbs[r["instance"]]
             r["reward_bound"] = ideal[r["instance"]] / lbs[r["instance"]]
+            r["bins_refuted"] = int(bounds[r["instance"]].get("bins_refuted", 0))
 
 
 def run_cells(args: argparse.Namespace) -> list[dict]:
@@ -286,10 +287,12 @@ def _utilisation_table(rows: list[dict], dim: int, sizes: list[int], methods: li
 def _bound_table(rows: list[dict], dim: int, sizes: list[int], methods: list[str]) -> list[str]:
     """Lines of the table of the reward's upper bound ``C*/C_lb`` per size and of each method's mean gap to it."""
     ub: dict[int, dict[str, float]] = {}
+    refuted: dict[int, dict[str, int]] = {}
     gaps: dict[tuple, list[float]] = {}
     for r in rows:
         if r["dim"] == dim and "reward_bound" in r:
             ub.setdefault(r["n_items"], {})[r["instance"]] = r["reward_bound"]
+            refuted.setdefault(r["n_items"], {})[r["instance"]] = int(r.get("bins_refuted", 0))
             # 1 - C_lb/C for a packing; 1 for a solver's fallback (reward 0)
             gaps.setdefault((r["n_items"], r["method"]), []).append(1.0 - r["reward"] / r["reward_bound"])
     lines = ["", "lower bound: mean (± std) upper bound `C*/C_lb` on the reward, then each method's mean gap "
@@ -300,6 +303,11 @@ def _bound_table(rows: list[dict], dim: int, sizes: list[int], methods: list[str
         u = np.array(list(ub.get(n, {}).values()))
         cells.append(f"{u.mean():.3f} (± {u.std():.3f}), {len(u)} instances" if len(u) else "")
     lines.append("| `C*/C_lb` | " + " | ".join(cells) + " |")
+    cells = []
+    for n in sizes:
+        k = list(refuted.get(n, {}).values())
+        cells.append(f"{sum(k)} on {sum(v > 0 for v in k)} instances" if k else "")
+    lines.append("| bins CP-SAT refuted | " + " | ".join(cells) + " |")
     for m in [m for m in methods if any((n, m) in gaps for n in sizes)]:
         out = []
         for n in sizes:

@@ -43,6 +43,11 @@ def test_uniform_run_bounds_every_instance_and_reports_the_gap(tmp_path, bound_t
     ub = np.mean([float(r["reward_bound"]) for r in rows if r["method"] == "lego"])
     gap = np.mean([1 - float(r["reward"]) / float(r["reward_bound"]) for r in rows if r["method"] == "lego"])
     assert f"| `C*/C_lb` | {ub:.3f} (± " in text and "3 instances" in text and f"| lego | {gap:.3f} (± " in text
+    refuted = sum(b["bins_refuted"] for b in bounds["instances"].values())
+    with_any = sum(b["bins_refuted"] > 0 for b in bounds["instances"].values())
+    assert f"| bins CP-SAT refuted | {refuted} on {with_any} instances |" in text
+    if bound_time == "0":
+        assert refuted == 0  # no CP-SAT time: the combinatorial bound alone
 
 
 def test_cut_instances_get_no_bound_unless_asked(tmp_path):
