@@ -64,7 +64,7 @@ from sb3_r2.envs.instances import (
 )
 from sb3_r2.experiments.argtypes import non_negative_float, positive_int
 from sb3_r2.experiments.cli import add_solve_options, options_from_args
-from sb3_r2.experiments.family_flags import add_family_arguments, family_from_args
+from sb3_r2.experiments.family_flags import add_family_arguments, check_family_training, family_from_args
 from sb3_r2.experiments.figures import box_plot, packing_figure, packing_pictures
 
 __all__ = ["add_arguments", "collect_rows", "run", "run_benchmark", "write_head_to_head"]
@@ -179,7 +179,7 @@ def run_benchmark(
         ``side``. Per-size training (``train_budget``) makes cut models, so another family needs ``train_budget=0``.
     :raises ValueError: another family with per-size training.
     """
-    check_family_training(generator, train_budget, opts.model, methods)
+    check_family_training(generator, train_budget, opts.model, bool(USES_R2_MODEL & set(methods)))
 
     for dim in dims:
         for n in sizes:
@@ -216,20 +216,6 @@ def run_benchmark(
                     sols = sols if sols is not None else load_solutions(path)[2]
                     r2_seconds = float(np.mean([s.seconds for s in sols]))
     return collect_rows(out)
-
-
-def check_family_training(generator: dict | None, train_budget: float, model: str | None, methods: list[str]) -> None:
-    """Refuse per-size training on a family other than ``cut`` (it would train cut models for those cells).
-
-    :raises ValueError: one line naming the flags that avoid it.
-    """
-    if generator is None or generator["name"] == "cut" or train_budget <= 0 or model is not None:
-        return
-    if USES_R2_MODEL & set(methods):
-        raise ValueError(
-            f"--generator {generator['name']}: per-size training makes cut models; pass --train-budget 0 (the nearest "
-            "shipped model, of the instances' family first) or --model"
-        )
 
 
 def _shipped_for(dim: int, n: int, side: int) -> bool:
@@ -470,7 +456,7 @@ def run(args: argparse.Namespace) -> int:
         for dim in args.dims:
             for n in args.sizes:
                 generator = family_from_args(args, dim, n, args.side)
-    check_family_training(generator, args.train_budget, opts.model, args.methods)
+    check_family_training(generator, args.train_budget, opts.model, bool(USES_R2_MODEL & set(args.methods)))
     os.makedirs(args.out, exist_ok=True)
     check_settings(args.out, {k: getattr(args, k) for k in CELL_SETTINGS})
     rows = run_benchmark(

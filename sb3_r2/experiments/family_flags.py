@@ -15,7 +15,7 @@ from sb3_r2.envs.generator import GENERATORS, check_generator
 from sb3_r2.envs.instances import MAX_ITEM_SIDE
 from sb3_r2.experiments.argtypes import positive_int
 
-__all__ = ["add_family_arguments", "family_from_args", "family_from_record", "family_record"]
+__all__ = ["add_family_arguments", "check_family_training", "family_from_args", "family_from_record", "family_record"]
 
 
 def add_family_arguments(group: Any) -> None:
@@ -75,3 +75,19 @@ def family_from_record(record: dict[str, Any], args: argparse.Namespace, path: A
         if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
             raise ValueError(f"{path}: its {key} {str(v)[:40]!r} is not a positive integer")
     args.generator, args.edge_min, args.edge_max = name, *edges
+
+
+def check_family_training(generator: dict | None, train_budget: float, model: str | None, uses_model: bool) -> None:
+    """Refuse per-size training on a family other than ``cut`` (it would train cut models for those cells).
+
+    :param uses_model: whether the benchmark's methods play an R2Zero model.
+
+    :raises ValueError: one line naming the flags that avoid it.
+    """
+    if generator is None or generator["name"] == "cut" or train_budget <= 0 or model is not None:
+        return
+    if uses_model:
+        raise ValueError(
+            f"--generator {generator['name']}: per-size training makes cut models; pass --train-budget 0 (the nearest "
+            "shipped model, of the instances' family first) or --model"
+        )
