@@ -19,7 +19,7 @@ from sb3_r2.baselines.rollouts import make_rollout
 from sb3_r2.envs.binpack import BinPackEnv
 from sb3_r2.envs.geometry import candidate_placements
 from sb3_r2.r2zero.selfplay_levers import MIRRORS, _carry_policy, greedy_return, mirror_state, mirrored_moves
-from sb3_r2.search.expert_selfplay import expert_evaluator
+from sb3_r2.search.simulators import network_evaluator
 
 th.set_num_threads(1)
 
@@ -172,7 +172,7 @@ def test_expert_selfplay_leaf_values_mix_the_rollout(mix):
     _, v = model._network_evaluator()(obs, [leaf], np.zeros(1), masks)
     # the search self-play used is the mixed one: its values are (1 - mix) v + mix * ranked(ep completion)
     priors, mixed = seen.evaluate(obs, [leaf], np.zeros(1), masks)
-    _, fresh_rollout = expert_evaluator(model._network_evaluator(), make_rollout("ep", 3), model._terminal_value, mix)
+    fresh_rollout = make_rollout("ep", 3)
     z = model._terminal_value(fresh_rollout([leaf], np.zeros(1)))
     np.testing.assert_allclose(mixed, (1 - mix) * v + mix * z)
     assert priors.shape == masks.shape
@@ -183,15 +183,18 @@ def test_expert_selfplay_without_a_rollout_is_one_line():
     model = R2Zero("SetPolicy", env, selfplay_rollout_mix=0.5, **TINY)
     with pytest.raises(ValueError, match="selfplay_rollout_mix > 0 needs a roll-out"):
         model.learn(4 * 5)
-    with pytest.raises(ValueError, match="needs a roll-out policy"):
-        expert_evaluator(lambda *a: None, None, None, 0.5)
 
 
-def test_expert_evaluator_off_is_the_network_itself():
-    def net(*a):
-        return None
+def test_without_expert_selfplay_the_selfplay_search_is_the_network_itself():
+    class Evaluator(BaseCallback):
+        def _on_step(self) -> bool:
+            self.evaluate = self.model._search.evaluate
+            return True
 
-    assert expert_evaluator(net, None, None, 0.0) == (net, None)
+    model, seen = tiny(3, gradient_steps=0), Evaluator()
+    model.learn(4 * 5, callback=seen)
+    # the network's evaluator, not one mixing roll-outs in with a weight of 0
+    assert seen.evaluate.__qualname__ == network_evaluator(model.policy).__qualname__
 
 
 def test_selfplay_incumbent_buffer_holds_the_best_found_and_ranks_the_played_game():

@@ -29,7 +29,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sb3_r2.search.expert_selfplay import expert_evaluator
 from sb3_r2.search.game_driver import GameRecord, Move, play_games
 from sb3_r2.search.mcts import as_simulator, make_search, ranked_values
 from sb3_r2.search.simulators import network_evaluator
@@ -107,7 +106,7 @@ class WorkerSpec(NamedTuple):
     :param n_simulations: simulations per move.
     :param temperature: move sampling temperature (PUCT), a float or a function of the move index.
     :param n_threads: torch CPU threads of the worker.
-    :param rollout_mix: expert self-play's ``lambda`` (:func:`~sb3_r2.search.expert_selfplay.expert_evaluator`), 0: off.
+    :param rollout_mix: expert self-play's ``lambda`` (:func:`~sb3_r2.search.mcts.make_search`), 0: off.
     :param rollout: with ``rollout_mix > 0``, a function of no argument returning a fresh roll-out (one per chunk).
     """
 
@@ -210,9 +209,16 @@ class GameWorker:
 
         key = self.policy.item_key
         rollout = spec.rollout() if spec.rollout_mix > 0 and spec.rollout is not None else None
-        evaluate, _ = expert_evaluator(network_evaluator(self.policy), rollout, terminal, spec.rollout_mix)
         search = make_search(
-            self.sim, evaluate, terminal, n_trees=len(chunk.starts), n_actions=self.n_actions, rng=rng, **spec.search
+            self.sim,
+            network_evaluator(self.policy),
+            terminal,
+            n_trees=len(chunk.starts),
+            n_actions=self.n_actions,
+            rng=rng,
+            rollout=rollout,
+            rollout_mix=spec.rollout_mix,
+            **spec.search,
         )
         # as R2Zero in-process: the search's own self-play rule
         choose = search.selection.move_rule(rng, spec.temperature)

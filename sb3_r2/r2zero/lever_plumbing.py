@@ -15,7 +15,6 @@ from typing import Any
 import numpy as np
 
 from sb3_r2.r2zero.selfplay_levers import greedy_return, is_binpack, mirrored_moves
-from sb3_r2.search.expert_selfplay import expert_evaluator
 from sb3_r2.search.game_driver import GameRecord
 
 __all__ = ["R2ZeroLevers"]
@@ -57,11 +56,12 @@ class R2ZeroLevers:
             )
         return self.selfplay_rollout
 
-    def _selfplay_evaluator(self, search: Any) -> tuple[Any, Any]:
-        """The self-play search's leaf evaluator and its roll-out (``None`` without expert self-play)."""
+    def _selfplay_rollout(self) -> Any:
+        """A new roll-out for this iteration's self-play search (``None`` without expert self-play), whose values the
+        search mixes into the network's, ``(1 - lambda) v + lambda z`` (AlphaGo's mixing, Silver et al. 2016; expert
+        iteration with a stronger expert, Anthony et al. 2017)."""
         make = self._expert_rollout()
-        rollout = None if make is None else make()
-        return expert_evaluator(self._network_evaluator(), rollout, search.terminal_value, self.selfplay_rollout_mix)
+        return None if make is None else make()
 
     def _rank_return(self, ret: float, start: Any, expert_return: float | None) -> tuple[float, float]:
         """``(z, threshold)`` of a game's return, recorded in ``B``: eq. 2 against the buffer, or against the

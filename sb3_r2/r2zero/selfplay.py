@@ -140,12 +140,13 @@ class R2ZeroSelfPlay:
         moment it ends."""
         n_games = self.episodes_per_iteration
         b = min(self.n_parallel_games, n_games)
-        if self._search is None or self._search.n_trees != b:
-            self._search = self._make_search(sim, b)
-        search = self._search
-        # expert self-play: a new roll-out each iteration (it keeps the best completion of every instance it saw)
-        search.evaluate, rollout = self._selfplay_evaluator(search)
-        search.track_incumbent = self.selfplay_incumbent
+        # built complete for each iteration: expert self-play takes a new roll-out each iteration (it keeps the best
+        # completion of every instance it saw)
+        rollout = self._selfplay_rollout()
+        mix = self.selfplay_rollout_mix if rollout is not None else 0.0
+        search = self._search = self._make_search(
+            sim, b, track_incumbent=self.selfplay_incumbent, rollout=rollout, rollout_mix=mix
+        )
         if self.selfplay_incumbent:
             self._lever_env(sim)  # bin packing only: refused before the first game
         played = SelfPlayIteration()

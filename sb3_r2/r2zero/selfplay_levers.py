@@ -2,7 +2,7 @@
 
 * **expert self-play** (expert iteration, Anthony et al. 2017, with AlphaGo's leaf-value mixing, Silver et al.
   2016): the self-play search mixes extreme-point greedy roll-outs into its leaf values, as ``solve`` does
-  (:func:`sb3_r2.search.expert_selfplay.expert_evaluator`);
+  (the roll-out goes to :func:`sb3_r2.search.mcts.make_search` with ``rollout_mix``);
 * **mirror augmentation**: a packing mirrored in x (3D: in x, in y and in both) inside its current extents is a
   packing of the same items with the same cost; :func:`mirrored_moves` gives each recorded state's mirrors, their
   candidates computed by the env, with the visit distribution carried to the mirrored moves where it carries;
