@@ -14,6 +14,7 @@ import torch as th
 
 from sb3_r2 import R2Zero
 from sb3_r2.common.ranked_reward_checks import TIE_MIN_VALUES, RankedRewardWarning, TiedThresholdWarning
+from sb3_r2.r2zero.selfplay_iteration import SelfPlayIteration
 
 th.set_num_threads(1)
 
@@ -64,7 +65,7 @@ def test_tied_returns_warn_without_a_time_limit(returns, monkeypatch):
     monkeypatch.setattr(model.replay_buffer, "add_game", lambda *a, **k: None)
     with pytest.warns(TiedThresholdWarning, match="too few distinct values") as rec:
         for k in range(3 * TIE_MIN_VALUES):
-            model._rank_game(Game(returns[k % len(returns)]))
+            model._rank_game(Game(returns[k % len(returns)]), SelfPlayIteration())
     assert [w.category for w in rec if issubclass(w.category, RankedRewardWarning)] == [TiedThresholdWarning]
 
 
