@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -46,14 +47,22 @@ def _spawn_solve(instances: Path, out: Path, *extra: str) -> subprocess.Popen:
 
 
 def _interrupted_solve(
-    instances: Path, out: Path, delay: float, jobs: int, sig: int = signal.SIGINT, group: bool = True
+    instances: Path,
+    out: Path,
+    delay: float,
+    jobs: int,
+    sig: int = signal.SIGINT,
+    group: bool = True,
+    after_one: bool = False,
 ) -> tuple[int, str]:
     """Run ``solve`` in a fresh process and send ``sig`` ``delay`` seconds after its progress bar appears (the
-    solving has begun), to its whole process group as a terminal's Ctrl-C does (or to it alone, as ``kill`` does)."""
+    solving has begun), or with ``after_one`` after the bar counts a solved instance, to its whole process group as a
+    terminal's Ctrl-C does (or to it alone, as ``kill`` does)."""
     proc = _spawn_solve(instances, out, "--jobs", str(jobs))
     try:
         seen = ""
-        while "inst/s" not in seen:
+        done = re.compile(r"\b[1-9]\d*/\d+ \[") if after_one else re.compile("inst/s")
+        while not done.search(seen):
             c = proc.stderr.read(1)
             if not c:
                 break
@@ -97,12 +106,14 @@ def test_ctrl_c_is_one_line_and_130_wherever_it_lands(tmp_path, instances_3d):
 
 def test_sigterm_is_handled_like_ctrl_c_with_status_143(tmp_path, instances_3d):
     kept = 0
-    for k, (delay, jobs, group) in enumerate([(1.2, 1, False), (1.2, 2, True), (0.2, 2, False)]):
+    # the first run waits for a solved instance (its time depends on the machine's load), the others for fixed delays
+    runs = [(0.1, 1, False, True), (1.2, 2, True, False), (0.2, 2, False, False)]
+    for k, (delay, jobs, group, after_one) in enumerate(runs):
         out = tmp_path / f"sol{k}.json"
-        rc, err = _interrupted_solve(instances_3d, out, delay, jobs, signal.SIGTERM, group)
+        rc, err = _interrupted_solve(instances_3d, out, delay, jobs, signal.SIGTERM, group, after_one)
         _check_interrupted(rc, err, out, 128 + signal.SIGTERM, (delay, jobs, group))
         kept += os.path.exists(partial_path(out))
-    assert kept  # at least one run had solved an instance (about 0.5 s each) and kept it
+    assert kept  # the run that waited for a solved instance kept it
 
 
 def test_a_signal_lost_in_a_ctypes_callback_still_stops_after_the_instance(tmp_path, monkeypatch, capsys):
