@@ -143,9 +143,8 @@ class R2ZeroSelfPlay:
         # built complete for each iteration: expert self-play takes a new roll-out each iteration (it keeps the best
         # completion of every instance it saw)
         rollout = self._selfplay_rollout()
-        mix = self.selfplay_rollout_mix if rollout is not None else 0.0
         search = self._search = self._make_search(
-            sim, b, track_incumbent=self.selfplay_incumbent, rollout=rollout, rollout_mix=mix
+            sim, b, track_incumbent=self.selfplay_incumbent, rollout=rollout, rollout_mix=self.selfplay_rollout_mix
         )
         if self.selfplay_incumbent:
             self._lever_env(sim)  # bin packing only: refused before the first game
