@@ -1,5 +1,6 @@
 """``sb3-r2 solve`` trusts a partial file only when its header names the run, and two runs never share one ``--out``:
-the second is refused at once (one line naming the first), through the lock of :mod:`sb3_r2.common.locking`."""
+the second is refused at once (one line naming the first), through the lock of :mod:`sb3_r2.common.locking`, which
+TSP's ``solve --problem tsp`` holds too."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import pytest
 from sb3_r2.baselines.runner import partial_path
 from sb3_r2.common.locking import OutputInUseError, exclusive_lock, lock_path
 from sb3_r2.envs import load_solutions
+from sb3_r2.envs.tsp import load_tsp_solutions
 from sb3_r2.experiments.cli import main
 
 
@@ -131,3 +133,46 @@ def test_a_lock_path_that_is_not_a_plain_file_is_refused(tmp_path, instances, ki
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "sb3-r2 solve: error: cannot lock" in err and lock_path(out) in err, err
     assert victim.read_text() == "keep me" and not os.path.exists(out)
+
+
+def test_a_second_tsp_solve_on_the_same_out_is_refused_naming_the_first(tmp_path):
+    """The first run is slow (mcts, many simulations); while it solves, a second TSP run on its --out fails in one
+    line naming the first's process id, writes nothing, and leaves the first's lock in place."""
+    inst = str(tmp_path / "tsp.json")
+    assert main(["generate", "--problem", "tsp", "--n-items", "20", "--count", "40", "--seed", "2", "--out", inst]) == 0
+    out = str(tmp_path / "o.json")
+    argv = [sys.executable, "-m", "sb3_r2", "solve", "--instances", inst, "--out", out, "--quiet"]
+    first = subprocess.Popen(
+        [*argv, "--method", "mcts", "--simulations", "3000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        _wait_for(lambda: os.path.exists(lock_path(out)) and f"pid {first.pid}," in open(lock_path(out)).read(), first)
+        second = sb3_r2("solve", "--method", "nearest", "--instances", inst, "--out", out, "--quiet")
+        err = second.stderr.strip()
+        assert second.returncode == 2 and "\n" not in err and "Traceback" not in err, second.stderr
+        for needle in ("sb3-r2 solve: error: --out", out, "being written by another run", f"pid {first.pid}", "with mcts"):
+            assert needle in err, err
+        assert first.poll() is None and os.path.exists(lock_path(out)) and not os.path.exists(out)
+    finally:
+        first.send_signal(signal.SIGTERM)
+        first.communicate(timeout=120)
+    # the kernel released the lock with its process: the same second run now writes the file
+    again = sb3_r2("solve", "--method", "nearest", "--instances", inst, "--out", out, "--quiet")
+    assert again.returncode == 0, again.stderr
+    assert load_tsp_solutions(out)[0] == "nearest" and not os.path.exists(lock_path(out))
+
+
+def test_a_tsp_solve_removes_its_lock_and_refuses_a_lock_that_is_a_link(tmp_path, capsys):
+    inst = str(tmp_path / "tsp.json")
+    assert main(["generate", "--problem", "tsp", "--n-items", "8", "--count", "2", "--out", inst]) == 0
+    out = str(tmp_path / "o.json")
+    assert main(["solve", "--method", "nearest", "--instances", inst, "--out", out, "--quiet"]) == 0
+    assert sorted(os.listdir(tmp_path)) == ["o.json", "tsp.json"]
+    victim = tmp_path / "precious.txt"
+    victim.write_text("keep me")
+    os.symlink(victim, lock_path(str(tmp_path / "p.json")))
+    capsys.readouterr()
+    assert main(["solve", "--method", "nearest", "--instances", inst, "--out", str(tmp_path / "p.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "sb3-r2 solve: error: cannot lock" in err, err
+    assert victim.read_text() == "keep me" and not os.path.exists(tmp_path / "p.json")
