@@ -12,12 +12,13 @@ import json
 import math
 import os
 import stat
+from collections.abc import Callable
 from typing import Any
 
 from sb3_r2.common.files import file_kind, write_json_atomic
 from sb3_r2.envs.instances import PARTIAL_FORMAT, Solution, _fail, _parse_solution, _short, solution_record
 
-__all__ = ["append_solution", "load_appended_solutions", "open_appended_solutions"]
+__all__ = ["append_record", "append_solution", "load_appended_solutions", "open_appended_solutions"]
 
 
 def _append_line(path: str | os.PathLike, record: dict[str, Any]) -> None:
@@ -125,13 +126,27 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def open_appended_solutions(path: str | os.PathLike, dim: int, run: dict[str, Any]) -> list[Solution]:
+def append_record(path: str | os.PathLike, record: dict[str, Any]) -> None:
+    """:func:`append_solution` of a record already made (a TSP solution's,
+    :func:`~sb3_r2.envs.tsp.instances.tsp_solution_record`)."""
+    _append_line(path, record)
+
+
+def open_appended_solutions(
+    path: str | os.PathLike,
+    dim: int,
+    run: dict[str, Any],
+    *,
+    parse: Callable[[Any, int, str | os.PathLike], Any] | None = None,
+) -> list[Any]:
     """Open ``path`` for a run described by ``run`` (what decides its packings, e.g. method and options): the
     solutions already there, after checking that its header names the same run. A new or empty file gets the
     header, and so does one holding only a header (a run that failed before its first solution keeps nothing a
     corrected rerun would have to match). A file holding solutions without a header is refused: nothing says which
     run wrote them (another method's appends would be kept under this one's name).
 
+    :param parse: ``parse(record, line index, path)`` reads a solution line (default: a packing of ``dim``; the TSP
+        runner's reads tours).
     :raises InstanceFileError: if the file was written by another run, has no header, or on a malformed line.
     """
     run = json.loads(json.dumps(run, default=str, allow_nan=False))  # as it reads back: tuples become lists
@@ -150,4 +165,6 @@ def open_appended_solutions(path: str | os.PathLike, dim: int, run: dict[str, An
             if theirs.get(key) != ours.get(key)
         ]
         raise _fail(path, "header", f"was written by another run ({'; '.join(diff)}): rerun with its settings or remove it")
+    if parse is not None:
+        return [parse(rec, k, path) for k, rec in records]
     return [_parse_solution(rec, dim, k, path) for k, rec in records]

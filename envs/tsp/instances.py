@@ -158,26 +158,32 @@ def load_tsp_solutions(path: str | os.PathLike) -> tuple[str, list[TSPSolution]]
     raw = data.get("solutions")
     if not isinstance(raw, list):
         raise _fail(path, "", "'solutions' must be a list")
-    sols = []
-    for k, s in enumerate(raw):
-        sid = str(s.get("id", f"t{k}")) if isinstance(s, dict) else f"t{k}"
-        where = f"solution {_short(sid)}"
-        tour = s.get("tour") if isinstance(s, dict) else None
-        if not isinstance(tour, list) or not all(isinstance(c, int) and not isinstance(c, bool) for c in tour):
-            raise _fail(path, where, "needs a 'tour' list of city indices")
-        errors = check_tour(tour, len(tour)) if tour else ["the tour is empty"]
-        if errors:
-            raise _fail(path, where, errors[0])
-        nums = []
-        for key in ("length", "seconds"):
-            v = s.get(key, 0.0)
-            x = math.nan if isinstance(v, bool) or not isinstance(v, (int, float)) else float(v)
-            if not math.isfinite(x):
-                raise _fail(path, where, f"its {key} is {_short(v)}, expected a finite number")
-            nums.append(x)
-        extra = {k2: v for k2, v in s.items() if k2 not in ("id", "tour", "length", "seconds")}
-        sols.append(TSPSolution(sid, np.asarray(tour, np.int64), nums[0], nums[1], extra))
-    return str(data.get("solver", "")), sols
+    return str(data.get("solver", "")), [parse_tsp_solution(s, k, path) for k, s in enumerate(raw)]
 
 
-__all__ += ["InstanceFileError", "check_solution", "tsp_solution_record"]
+def parse_tsp_solution(s: Any, k: int, path: str | os.PathLike) -> TSPSolution:
+    """One entry of a solutions file (or a line of a run's partial file, :mod:`sb3_r2.envs.partial_solutions`): its
+    form checked (a flat list of integers starting at 0 without repeats, finite numbers), not its fit to an instance.
+
+    :raises InstanceFileError: naming ``path`` and the solution.
+    """
+    sid = str(s.get("id", f"t{k}")) if isinstance(s, dict) else f"t{k}"
+    where = f"solution {_short(sid)}"
+    tour = s.get("tour") if isinstance(s, dict) else None
+    if not isinstance(tour, list) or not all(isinstance(c, int) and not isinstance(c, bool) for c in tour):
+        raise _fail(path, where, "needs a 'tour' list of city indices")
+    errors = check_tour(tour, len(tour)) if tour else ["the tour is empty"]
+    if errors:
+        raise _fail(path, where, errors[0])
+    nums = []
+    for key in ("length", "seconds"):
+        v = s.get(key, 0.0)
+        x = math.nan if isinstance(v, bool) or not isinstance(v, (int, float)) else float(v)
+        if not math.isfinite(x):
+            raise _fail(path, where, f"its {key} is {_short(v)}, expected a finite number")
+        nums.append(x)
+    extra = {k2: v for k2, v in s.items() if k2 not in ("id", "tour", "length", "seconds")}
+    return TSPSolution(sid, np.asarray(tour, np.int64), nums[0], nums[1], extra)
+
+
+__all__ += ["InstanceFileError", "check_solution", "parse_tsp_solution", "tsp_solution_record"]

@@ -284,7 +284,12 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     part = partial_path(args.out)
     # any --model, even one the method does not read: a path given as a model is not a solutions file
     _refuse_overwriting([("--instances", args.instances)] + ([("--model", args.model)] if args.model else []), args.out)
-    problem = args.problem or problem_of(args.instances)
+    from sb3_r2.baselines.tsp.tsplib import is_tsplib_input
+
+    tsplib = is_tsplib_input(args.instances)  # a .tsp file, or a folder of them: TSP instances in TSPLIB's format
+    if tsplib and args.problem == "binpack":
+        raise CliError(f"--instances {args.instances} is TSPLIB input (.tsp), not a bin-packing instances file")
+    problem = args.problem or ("tsp" if tsplib else problem_of(args.instances))
     if args.method not in PROBLEM_METHODS[problem]:
         choices = ", ".join(sorted(PROBLEM_METHODS[problem]))
         raise CliError(f"--method {args.method} is not a {problem} method; choose from {choices}")
