@@ -53,6 +53,7 @@ import numpy as np
 
 from sb3_r2.baselines import METHODS, SolveOptions, score, utilisation
 from sb3_r2.baselines.runner import describe_model_choice, model_path, solve_to_file
+from sb3_r2.baselines.tsp import TSP_METHODS
 from sb3_r2.common.files import write_json_atomic
 from sb3_r2.common.workers import check_jobs
 from sb3_r2.envs.generator import generate, generate_set, generator_header
@@ -418,7 +419,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"side of the square/cube cut into items (default: {DEFAULT_SIDE}, the paper's fig. 5; 10: earlier runs)",
     )
     add_family_arguments(p)
-    p.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=sorted(METHODS), metavar="METHOD")
+    p.add_argument(
+        "--problem",
+        choices=("binpack", "tsp"),
+        default="binpack",
+        help="binpack (the default) or tsp: TSP cells of --sizes cities, methods of solve --problem tsp "
+        "(sb3_r2.experiments.tsp_benchmark: default sizes 20 50, methods nearest insertion 2opt r2-net r2 ortools)",
+    )
+    p.add_argument(
+        "--methods", nargs="+", default=DEFAULT_METHODS, choices=sorted(set(METHODS) | set(TSP_METHODS)), metavar="METHOD"
+    )
     # --time-limit takes seconds or "match-r2" here
     add_solve_options(
         p,
@@ -442,6 +452,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_jobs(args.jobs)
+    if args.problem == "tsp":
+        from sb3_r2.experiments.tsp_benchmark import run_tsp
+
+        return run_tsp(args, packing_methods=DEFAULT_METHODS, packing_sizes=FULL["sizes"])
+    unknown = [m for m in args.methods if m not in METHODS]
+    if unknown:
+        raise ValueError(f"--methods {unknown[0]} is not a bin-packing method (a TSP one: add --problem tsp)")
     if args.quick:
         # --quick shrinks only what the user left at its default
         for k, v in QUICK.items():
