@@ -86,7 +86,7 @@ def solve_tsp(args: argparse.Namespace, opts: SolveOptions) -> int:
             if os.path.exists(part):
                 line = f"solved instances are kept in {part}, the same command resumes"
             else:
-                line = f"no instance was solved, nothing was written to {args.out}"
+                line = f"nothing was written to {args.out}"
             print(f"sb3-r2 solve: interrupted; {line}", file=sys.stderr)
             return 128 + (interrupted[0] if interrupted else signal.SIGINT)
     if interrupted:
