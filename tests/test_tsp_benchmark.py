@@ -66,11 +66,14 @@ def test_methods_of_the_other_problem_are_refused_in_one_line(tmp_path, capsys):
     for argv, needle in (
         (["--problem", "tsp", "--methods", "lego"], "--methods lego is not a TSP method"),
         (["--methods", "2opt"], "--methods 2opt is not a bin-packing method (a TSP one: add --problem tsp)"),
+        (["--problem", "tsp", "--generator", "uniform"], "--generator applies to bin packing only, not --problem tsp"),
+        (["--problem", "tsp", "--dims", "2"], "--dims applies to bin packing only"),
     ):
         capsys.readouterr()
         assert main(["benchmark", "--out", str(tmp_path / "b"), "--count", "1", "--sizes", "5", *argv]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and needle in err, err
+        assert not os.path.exists(tmp_path / "b")  # refused before anything is written
 
 
 def test_tsp_head_to_head_counts_shorter_tours_as_wins(tmp_path):

@@ -230,6 +230,11 @@ def run_tsp(args, *, packing_methods: list[str], packing_sizes: list[int]) -> in
 
     methods = TSP_DEFAULT_METHODS if args.methods == packing_methods else args.methods
     _check_methods(methods)  # before the folder is made
+    packing_only = (("--generator", args.generator != "cut"), ("--edge-min", args.edge_min is not None))
+    packing_only += (("--edge-max", args.edge_max is not None), ("--dims", args.dims != [2, 3]))
+    given = [flag for flag, is_given in packing_only if is_given]
+    if given:
+        raise ValueError(f"{given[0]} applies to bin packing only, not --problem tsp")
     sizes = args.sizes if args.sizes != packing_sizes else ([10] if args.quick else TSP_SIZES)
     count = 5 if args.quick and args.count == 100 else args.count
     time_limit = "2" if args.quick and args.time_limit == "match-r2" else args.time_limit
