@@ -394,7 +394,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("solve", help="solve an instances file", description="Solve every instance of a file with one method.")
     s.add_argument("--problem", choices=PROBLEMS, default=None, help="problem family (default: the instances file's)")
     s.add_argument("--method", required=True, choices=sorted(set().union(*PROBLEM_METHODS.values())))
-    s.add_argument("--instances", required=True, help="instances file")
+    s.add_argument(
+        "--instances", required=True, help="instances file (TSP: also a TSPLIB EUC_2D .tsp file, or a folder of them)"
+    )
     s.add_argument("--out", required=True, help="solutions file to write")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     add_solve_options(s)

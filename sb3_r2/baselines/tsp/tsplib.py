@@ -95,6 +95,7 @@ class TSPLIBSet:
         return TSPInstanceSet([t.unit_coords() for t in self.instances], [t.name for t in self.instances])
 
     def by_name(self) -> dict[str, TSPLIBInstance]:
+        """The instances keyed by name (the ids of :meth:`instance_set`)."""
         return {t.name: t for t in self.instances}
 
 
