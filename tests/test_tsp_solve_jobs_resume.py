@@ -68,6 +68,23 @@ def test_the_cli_writes_the_same_file_with_one_and_two_jobs(tmp_path):
     assert files[0] == files[1]
 
 
+def test_a_refused_model_with_two_jobs_is_one_line_and_leaves_nothing(tmp_path, capsys):
+    """The model is loaded in this process before any worker starts: its error keeps its message."""
+    if cpu_count() < 2:
+        pytest.skip("--jobs 2 is refused on one core")
+    path = str(tmp_path / "i.json")
+    save_tsp_instances(path, tsp_set(8, 3))
+    junk = tmp_path / "junk.zip"
+    junk.write_text("not a model")
+    out = str(tmp_path / "o.json")
+    argv = ["solve", "--method", "r2", "--model", str(junk), "--instances", path, "--out", out, "--jobs", "2", "--quiet"]
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a readable model zip" in err and "BrokenProcessPool" not in err, err
+    assert sorted(os.listdir(tmp_path)) == ["i.json", "junk.zip"]
+
+
 class Stop(KeyboardInterrupt):
     pass
 

@@ -105,8 +105,9 @@ def solve_tsp_instances(
     opts = method_defaults(method, opts, "tsp")
     n = len(instances)
     jobs = min(jobs, cpu_count())
-    if jobs <= 1 or n <= 1:
-        _warm_up(method, opts, instances.coords[0])
+    # here also before workers start: an error a worker's initializer raises (a refused model file) would reach this
+    # process only as BrokenProcessPool, without its message
+    _warm_up(method, opts, instances.coords[0])
     bar = None
     if progress:
         from tqdm import tqdm
