@@ -54,7 +54,11 @@ ARMS: dict[str, tuple[str, dict]] = {
     "ortools-10s": ("ortools", {"time_limit": 10.0}),
     "r2-net": ("r2-net", {}),
     "r2": ("r2", {}),
+    # not a default (chosen on nothing): what four times the default's start cities (128 trees) buys on these instances
+    "r2-16-starts": ("r2", {"extra": {"tsp_starts": 16}}),
 }
+#: the arms run without --arms (r2-16-starts costs about four times r2: only on request)
+DEFAULT_ARMS = [label for label in ARMS if label != "r2-16-starts"]
 
 
 def every_start_2opt(coords: np.ndarray) -> np.ndarray:
@@ -91,7 +95,9 @@ def run_control(path: Path, inst: TSPInstanceSet) -> list[TSPSolution]:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", default=str(REPO / "benchmarks" / "data" / "tsplib"), help="folder of .tsp files")
-    p.add_argument("--arms", nargs="*", default=list(ARMS), choices=list(ARMS), help="methods to run (default: all)")
+    p.add_argument(
+        "--arms", nargs="*", default=DEFAULT_ARMS, choices=list(ARMS), help="methods to run (default: all but r2-16-starts)"
+    )
     p.add_argument("--model", default=None, help="R2Zero TSP model (default: the shipped one nearest each size)")
     p.add_argument("--out-dir", default=str(REPO / "docs" / "results" / "tsp"))
     args = p.parse_args()
