@@ -51,9 +51,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from sb3_r2.baselines import METHODS, SolveOptions, score, utilisation
+from sb3_r2.baselines import METHODS, PROBLEM_METHODS, SolveOptions, score, utilisation
 from sb3_r2.baselines.runner import describe_model_choice, model_path, solve_to_file
-from sb3_r2.baselines.tsp import TSP_METHODS
 from sb3_r2.common.files import write_json_atomic
 from sb3_r2.common.workers import check_jobs
 from sb3_r2.envs.generator import generate, generate_set, generator_header
@@ -419,16 +418,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"side of the square/cube cut into items (default: {DEFAULT_SIDE}, the paper's fig. 5; 10: earlier runs)",
     )
     add_family_arguments(p)
-    p.add_argument(
-        "--problem",
-        choices=("binpack", "tsp"),
-        default="binpack",
-        help="binpack (the default) or tsp: TSP cells of --sizes cities, methods of solve --problem tsp "
-        "(sb3_r2.experiments.tsp_benchmark: default sizes 20 50, methods nearest insertion 2opt r2-net r2 ortools)",
-    )
-    p.add_argument(
-        "--methods", nargs="+", default=DEFAULT_METHODS, choices=sorted(set(METHODS) | set(TSP_METHODS)), metavar="METHOD"
-    )
+    p.add_argument("--problem", choices=tuple(PROBLEM_METHODS), default="binpack", help="binpack, or tsp (docs/tsp.md)")
+    methods = sorted({*METHODS, *PROBLEM_METHODS["tsp"]})
+    p.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=methods, metavar="METHOD")
     # --time-limit takes seconds or "match-r2" here
     add_solve_options(
         p,
@@ -455,9 +447,8 @@ def run(args: argparse.Namespace) -> int:
     if args.problem == "tsp":
         from sb3_r2.experiments.tsp_benchmark import run_tsp
 
-        return run_tsp(args, packing_methods=DEFAULT_METHODS, packing_sizes=FULL["sizes"])
-    unknown = [m for m in args.methods if m not in METHODS]
-    if unknown:
+        return run_tsp(args, packing_methods=DEFAULT_METHODS, packing_sizes=FULL["sizes"], check_settings=check_settings)
+    if unknown := [m for m in args.methods if m not in METHODS]:
         raise ValueError(f"--methods {unknown[0]} is not a bin-packing method (a TSP one: add --problem tsp)")
     if args.quick:
         # --quick shrinks only what the user left at its default

@@ -25,6 +25,7 @@ import csv
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -221,11 +222,14 @@ def write_tsp_head_to_head(out: str, rows: list[dict], ref: str = "r2") -> str:
     return _write_markdown(os.path.join(out, "tsp_head_to_head.md"), ["cell", *others], body)
 
 
-def run_tsp(args, *, packing_methods: list[str], packing_sizes: list[int]) -> int:
+def run_tsp(args, *, packing_methods: list[str], packing_sizes: list[int], check_settings: Callable[[str, dict], None]) -> int:
     """``sb3-r2 benchmark --problem tsp``: the TSP cells of ``args`` (the benchmark's flags; ``--methods`` and
     ``--sizes`` left at the bin-packing defaults, ``packing_methods`` and ``packing_sizes``, take the TSP ones;
-    ``--quick``: 5 instances of TSP-10 and OR-Tools at 2 s), then its tables, printed."""
-    from sb3_r2.experiments.benchmark import check_settings
+    ``--quick``: 5 instances of TSP-10 and OR-Tools at 2 s), then its tables, printed.
+
+    :param check_settings: the benchmark's check of a folder's recorded settings
+        (:func:`sb3_r2.experiments.benchmark.check_settings`; passed in, so that neither module imports the other).
+    """
     from sb3_r2.experiments.cli import options_from_args
 
     methods = TSP_DEFAULT_METHODS if args.methods == packing_methods else args.methods
