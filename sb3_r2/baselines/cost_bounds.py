@@ -32,10 +32,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from sb3_r2.common.files import write_json_atomic
+from sb3_r2.envs.costs import ideal_cost, packing_cost
 from sb3_r2.envs.geometry import bin_cost, total_volume
 from sb3_r2.envs.instances import InstanceSet
 
-__all__ = ["BoundResult", "admits", "bounds_to_file", "candidate_bins", "combinatorial_bound", "proved_bound"]
+__all__ = [
+    "BoundResult",
+    "admits",
+    "bound_summary",
+    "bounds_to_file",
+    "candidate_bins",
+    "combinatorial_bound",
+    "proved_bound",
+]
 
 #: deterministic seconds of CP-SAT per instance in :func:`proved_bound` by default
 DEFAULT_BOUND_TIME = 0.25
@@ -296,3 +305,41 @@ def bounds_to_file(
         }
         write_json_atomic(path, {"settings": settings, "instances": done}, indent=1)
     return {iid: done[iid] for iid in instances.ids}
+
+
+def bound_summary(solutions: list) -> str | None:
+    """``sb3-r2 solve``'s line on the lower bounds that solutions carry (``extra["bound"]``, written by the CP-SAT
+    methods, :func:`sb3_r2.baselines.cpsat.solve_cpsat`): how many instances have one, the mean reward bound
+    ``C*/C_lb``, the mean gap ``1 - C_lb/C`` of the packings CP-SAT found and how many it proved optimal, and,
+    plainly, on how many it found no packing (those score 0 unless the method had a packing of its own as hint).
+
+    :param solutions: :class:`~sb3_r2.envs.instances.Solution` objects of one file.
+    :return: the line, or ``None`` when no solution carries a bound (every method but CP-SAT's).
+    """
+    bounded = [s for s in solutions if s.extra.get("bound") is not None]
+    if not bounded:
+        return None
+    dim = bounded[0].sizes.shape[1]
+    reward_bounds, gaps, optimal, fallback, hint = [], [], 0, 0, 0
+    for s in bounded:
+        lb = float(s.extra["bound"])
+        # the rotated sizes hold the items' volume, so C* needs no instances file
+        reward_bounds.append(ideal_cost(total_volume(s.sizes), dim) / lb)
+        if s.extra.get("objective") is None:
+            fallback += s.extra.get("feasible", True) is False
+            hint += s.extra.get("feasible", True) is not False
+            continue
+        gaps.append(1.0 - lb / packing_cost(s.positions, s.sizes))
+        optimal += bool(s.extra.get("optimal"))
+    n = len(solutions)
+    line = f"proved lower bound C_lb on the cost of {len(bounded)} of {n} instances, reward at most C*/C_lb = "
+    line += f"{np.mean(reward_bounds):.4f} (mean)"
+    if gaps:
+        line += f"; gap 1 - C_lb/C {np.mean(gaps):.4f} (mean of {len(gaps)} CP-SAT packings), {optimal} proved optimal"
+    if fallback or hint:
+        line += f"; CP-SAT found no packing on {fallback + hint} of {n}"
+        if fallback:
+            line += f" ({fallback} scored 0: the file holds Lego's packing, marked feasible: false)"
+        if hint:
+            line += f" ({hint} kept the method's own packing)"
+    return line

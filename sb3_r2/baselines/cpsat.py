@@ -57,6 +57,12 @@ If CP-SAT finds no packing in time, the result is the hint when one was given (`
 True, ``extra["source"] == "hint"``); otherwise it is the Lego heuristic's packing with
 ``extra["feasible"]`` **False**: a complete, checkable packing, but *not* a solver result. The paper
 scores a solver that found nothing as reward 0, and so should every benchmark that reads this result.
+
+Whatever the search found, ``extra["bound"]`` is the best lower bound on the cost of every feasible packing that
+the run proved: the largest of the volume bound (:func:`cost_lower_bound`), the cheapest bin the enumeration did
+not refute, and CP-SAT's own objective bound (which is 0 when it stopped before presolve ended, so it is never
+used alone). On instances without a perfect packing (``--generator uniform``) this bound, not ``C*``, is what
+says how far a packing may be from the optimum; a packing whose cost meets it is marked ``optimal``.
 """
 
 from __future__ import annotations
@@ -588,8 +594,9 @@ def solve_cpsat(
         the model infeasible and the hint/fallback is returned.
     :param seed: CP-SAT random seed.
     :return: the best packing found. ``extra``: ``optimal`` (proved), ``status`` (CP-SAT's), ``objective``
-        (cost of the packing CP-SAT found, ``None`` when it found none), ``bound`` (CP-SAT's proved lower
-        bound on the cost, ``None`` when unknown), ``feasible`` (False only for the fallback packing, which
+        (cost of the packing CP-SAT found, ``None`` when it found none), ``bound`` (the proved lower bound on
+        the cost of every packing, kept whether or not a packing was found; see the module docstring),
+        ``feasible`` (False only for the fallback packing, which
         a benchmark must score 0), ``source`` (``"cpsat"``, ``"hint"`` or ``"lego-fallback"``), ``phase``
         (``"fixed-bin"``: the packing came from a fixed-bin model, ``"optimisation"``: from the optimisation
         model), ``workers``, ``time_limit``, ``solver_seconds`` (CP-SAT's wall time over all its solves).
@@ -643,7 +650,8 @@ def solve_cpsat(
     best: tuple[np.ndarray, np.ndarray] | None = None  # the cheapest packing a fixed-bin model found
     if dim == 3:
         best_cost = int(round(packing_cost(*fallback)))
-        bins = _bins(items, support, min(ub_cost, best_cost - 1))
+        limit = min(ub_cost, best_cost - 1)
+        bins = _bins(items, support, limit)
         proved: set[tuple[int, ...]] = set()  # bins proved unable to hold the items
         tried: set[tuple[int, ...]] = set()
         n = len(items)
@@ -703,9 +711,11 @@ def solve_cpsat(
                 # roomiest first: of equal cost the most cube-like, and mostly the dearest first
                 down = [e for c, v, e in sorted(bins, key=lambda t: (-t[1], t[0], t[2])) if c < best_cost]
                 run_until(t0 + LADDER_END * time_limit, down, LADDER_STEP * time_limit, False)
-            # every bin cheaper than the best packing not proved infeasible bounds the optimum from below
+            # every bin cheaper than the best packing not proved infeasible bounds the optimum from below; with all
+            # of them refuted, so is every bin up to the enumeration's limit (an upper_bound below the fallback's cost
+            # leaves the bins between the two untried)
             unproved = [c for c, _, e in bins if e not in proved and c < best_cost]
-            lb_cost = min(unproved, default=best_cost)
+            lb_cost = min(unproved, default=min(best_cost, limit + 1))
         if best is not None:
             ub_cost = min(ub_cost, best_cost)
             if lb_cost >= best_cost:
@@ -732,23 +742,27 @@ def solve_cpsat(
     if status == cp_model.MODEL_INVALID:  # a bug in the model, never an answer about the instance
         raise RuntimeError(f"CP-SAT rejected the model: {mdl.model.validate()}")
     found = status in (cp_model.OPTIMAL, cp_model.FEASIBLE)
+    # The model holds the packings of cost at most ub_cost, so its bound holds for every packing up to ub_cost + 1;
+    # it is 0 when CP-SAT stopped early, hence the bounds proved before the search.
+    model_bound = ub_cost + 1 if status == cp_model.INFEASIBLE else math.ceil(solver.best_objective_bound - 1e-9)
+    bound = float(max(cost_lower_bound(items), lb_cost, min(model_bound, ub_cost + 1)))
     extra.update(optimal=status == cp_model.OPTIMAL, status=solver.status_name(status), phase="optimisation")
     if found:
         pos, siz = _read(mdl, solver)
-        extra.update(objective=packing_cost(pos, siz), bound=float(solver.best_objective_bound), feasible=True, source="cpsat")
+        extra.update(objective=packing_cost(pos, siz), feasible=True, source="cpsat")
         if best is not None and packing_cost(*best) < extra["objective"]:  # never worse than a fixed-bin packing
             pos, siz = best
             extra.update(objective=packing_cost(pos, siz), phase="fixed-bin")
     elif best is not None:  # the optimisation model ran out of time before reading its hint back
         pos, siz = best
-        extra.update(optimal=False, status="FEASIBLE", objective=packing_cost(pos, siz), bound=float(lb_cost))
-        extra.update(phase="fixed-bin", feasible=True, source="cpsat")
-    else:
+        extra.update(status="FEASIBLE", objective=packing_cost(pos, siz), phase="fixed-bin", feasible=True, source="cpsat")
+    else:  # no packing found: the bound stays, the packing is the hint or the flagged fallback
         pos, siz = fallback
         source = "hint" if hint is not None else "lego-fallback"
-        extra.update(objective=None, bound=None, feasible=hint is not None, source=source)
-        if status == cp_model.INFEASIBLE:
-            extra["bound"] = float(ub_cost + 1)
+        extra.update(objective=None, feasible=hint is not None, source=source)
+    if extra["objective"] is not None:  # a packing that meets the bound is optimal, whatever CP-SAT's status
+        extra["optimal"] = bool(extra["optimal"] or bound >= extra["objective"])
+    extra["bound"] = bound
     extra["solver_seconds"] = solver_seconds + float(solver.wall_time)
     return SolveResult(pos, siz, extra)
 

@@ -31,6 +31,7 @@ from sb3_r2.baselines import (
     score,
     utilisation,
 )
+from sb3_r2.baselines.cost_bounds import bound_summary
 from sb3_r2.baselines.runner import (
     MODEL_METHODS,
     describe_model_choice,
@@ -327,6 +328,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         f"optimal {np.mean(rewards >= 1 - 1e-9):.0%}, {secs.mean():.3f} s per instance"
         f"{f' ({kept} kept from an earlier run)' if kept else ''}; wrote {args.out}"
     )
+    if line := bound_summary(sols):  # the CP-SAT methods' proved bounds
+        print(f"{args.method}: {line}")
     return 0
 
 
