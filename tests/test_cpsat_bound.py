@@ -69,6 +69,16 @@ def test_bins_refuted_without_search_raise_the_bound_when_nothing_is_found(stall
     assert res.extra["bound"] <= best.extra["objective"]
 
 
+def test_a_packing_not_proved_optimal_keeps_the_bound_below_its_cost(stalled):
+    # 0.01 deterministic seconds: CP-SAT finds a packing of this 2D instance (cost 44 with OR-Tools 9.15, area bound
+    # 43) but does not prove it optimal; the bound kept is at least the area bound
+    stalled.budget = 0.01
+    items = generate_uniform(2, 12, 2, 9, 1)
+    res = solve_cpsat(items, 2, time_limit=10.0, workers=1)
+    assert res.extra["status"] == "FEASIBLE" and res.extra["optimal"] is False and res.extra["source"] == "cpsat"
+    assert cost_lower_bound(items) <= res.extra["bound"] < res.extra["objective"] == packing_cost(res.positions, res.sizes)
+
+
 @pytest.mark.parametrize(
     ("dim", "items", "optimum"),
     [
