@@ -80,6 +80,8 @@ class SolveOptions:
         alone) elsewhere.
     :param rollout: ``r2``'s roll-out policy when it mixes roll-outs, one of :data:`~sb3_r2.search.options.ROLLOUTS`;
         ``None``: :data:`~sb3_r2.search.options.R2_DEFAULT_ROLLOUT` of the dimension.
+    :param polish_iters: ``r2`` on bin packing polishes its answer by this many rounds of ruin and recreate
+        (:mod:`sb3_r2.baselines.polish`, seeded by ``seed``); ``None``: ``0``, off.
     :param trees: ``r2`` solves this many instances of a file together in lockstep (one network call per
         simulation wave for all); the same packings, ``seconds`` is then the batch's time per instance; ``None``: 1.
     :param extra: method-specific options.
@@ -99,6 +101,7 @@ class SolveOptions:
     incumbent: bool | None = None
     rollout_mix: float | None = None
     rollout: str | None = None
+    polish_iters: int | None = None
     trees: int | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -164,6 +167,7 @@ def search_options(opts: SolveOptions, problem: str = "binpack", dim: int = 3) -
         incumbent=opts.incumbent,
         rollout_mix=opts.rollout_mix,
         rollout=opts.rollout,
+        polish_iters=opts.polish_iters if problem == "binpack" else None,
     )
 
 

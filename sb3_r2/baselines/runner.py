@@ -441,6 +441,8 @@ def _solve_to_file_locked(
     for k in ("search", "max_considered_actions", "incumbent", "rollout_mix", "rollout"):  # unset: a header from before them
         if options[k] is None:
             del options[k]
+    if not options["polish_iters"]:  # off (None or 0): the packings of a header from before polishing
+        del options["polish_iters"]
     if method == "r2" and "incumbent" not in options:  # on by default: a file from before it holds other packings
         options["incumbent"] = True
     run: dict = {"method": method, "dim": instances.dim, "options": options}

@@ -56,6 +56,11 @@ def solve_r2_batch(items_list: list[np.ndarray], dim: int, opts: SolveOptions) -
         from sb3_r2.baselines.rollouts import make_rollout  # local: numba kernels only for the searches that use them
 
         rollout = make_rollout(r2.rollout, dim, support=opts.support)
+    polish = None
+    if r2.polish_iters:
+        from sb3_r2.baselines.polish import IncumbentPolish
+
+        polish = IncumbentPolish(r2.polish_iters, support=opts.support, seed=opts.seed)
     # one search per instance size: the env (and its candidate limit K) is sized for the largest set it holds
     sizes = [len(x) for x in items_list]
     out: list[dict] = [{}] * len(items_list)
@@ -70,6 +75,7 @@ def solve_r2_batch(items_list: list[np.ndarray], dim: int, opts: SolveOptions) -
                 support=opts.support,
                 n_parallel_games=len(group),
                 rollout=rollout,
+                polish=polish,
             )
         for k, res in zip(group, solved):
             out[k] = res
@@ -78,7 +84,7 @@ def solve_r2_batch(items_list: list[np.ndarray], dim: int, opts: SolveOptions) -
         extra["search"] = r2.search or model.search
     results = []
     for res in out:
-        more = {"source": res["source"]} if "source" in res else {}
+        more = {k: res[k] for k in ("source", "polished") if k in res}
         results.append(SolveResult(res["positions"], res["sizes"], extra={**extra, **more}))
     return results
 

@@ -53,7 +53,7 @@ from sb3_r2.envs.instances import (
     problem_of,
     save_instances,
 )
-from sb3_r2.experiments.argtypes import finite_non_negative_float, positive_int
+from sb3_r2.experiments.argtypes import finite_non_negative_float, non_negative_int, positive_int
 from sb3_r2.search.selection import SEARCH_KINDS, SEARCH_SETTINGS
 
 __all__ = ["add_solve_options", "build_parser", "console_main", "main", "options_from_args"]
@@ -129,6 +129,15 @@ def add_solve_options(
         "portfolio: several per leaf, the best taken)",
     )
     p.add_argument(
+        "--polish-iters",
+        type=non_negative_int,
+        default=None,
+        metavar="N",
+        help="--method r2 on bin packing: polish the answer by N rounds of ruin and recreate (re-place the items of a "
+        "far face of the bin and their neighbours with a roll-out's greedy, keep a packing of no higher cost; seeded by "
+        "--seed; default: 0, off)",
+    )
+    p.add_argument(
         "--trees",
         type=positive_int,
         default=None,
@@ -168,6 +177,7 @@ def options_from_args(args: argparse.Namespace) -> SolveOptions:
         incumbent=args.incumbent,
         rollout_mix=args.rollout_mix,
         rollout=args.rollout,
+        polish_iters=args.polish_iters,
         trees=args.trees,
     )
 
@@ -190,6 +200,7 @@ def _check_search_flags(args: argparse.Namespace) -> None:
         ("--incumbent", args.incumbent),
         ("--rollout-mix", args.rollout_mix),
         ("--rollout", args.rollout),
+        ("--polish-iters", args.polish_iters),
         ("--trees", args.trees),
     )
     given = [flag for flag, value in flags if value is not None]
@@ -289,6 +300,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         choices = ", ".join(sorted(PROBLEM_METHODS[problem]))
         raise CliError(f"--method {args.method} is not a {problem} method; choose from {choices}")
     if problem == "tsp":
+        if args.polish_iters is not None:
+            raise CliError("--polish-iters applies to bin packing only (it polishes a packing), not to TSP instances")
         from sb3_r2.experiments.tsp_commands import solve_tsp
 
         return solve_tsp(args, options_from_args(args))

@@ -9,6 +9,7 @@ with ``R2Zero._make_search``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -66,6 +67,7 @@ class R2ZeroSolving:
         rollout_mix: float = 0.0,
         rollout: Rollout | None = None,
         options: R2SearchOptions | None = None,
+        polish: Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[float, np.ndarray, np.ndarray] | None] | None = None,
     ) -> dict[str, Any] | list[dict[str, Any]]:
         """Solve with the search guided by the network, deterministically: no exploration noise, tree reuse, and
         the search's choice at every move (PUCT: the most visited; Gumbel: sequential halving's survivor).
@@ -106,7 +108,14 @@ class R2ZeroSolving:
         :param options: the search's settings, every default decided
             (:class:`~sb3_r2.search.options.R2SearchOptions`, whose ``search`` and ``max_considered_actions`` may
             still be ``None``: the model's); they replace ``n_simulations``, ``search``, ``max_considered_actions``,
-            ``incumbent`` and ``rollout_mix``, which are then left at their defaults.
+            ``incumbent`` and ``rollout_mix``, which are then left at their defaults. Their ``polish_iters`` above 0
+            needs ``polish``.
+        :param polish: a local search run on each answer's packing, ``polish(items, positions, sizes) -> (reward,
+            positions, sizes)`` of a better packing, or ``None`` when it found none; built by the caller that knows the
+            problem (bin packing: ``sb3_r2.baselines.polish.IncumbentPolish(iterations, support=..., seed=...)``). A
+            packing it finds is the answer when its reward is higher (then ``"actions"`` is ``None``, ``"polished"``
+            ``True``, and ``"source"`` says where the packing it polished came from). Bin packing only; ``None``: no
+            polishing.
         :return: per game ``{"reward", "actions", "info"}`` (plus ``"positions"``, ``"sizes"`` for item arrays,
             ``"tour"``, ``"length"`` for coordinate arrays); a list for a list of instances, envs or states.
         """
@@ -130,11 +139,18 @@ class R2ZeroSolving:
                 "rollout_mix > 0 needs a roll-out policy: pass rollout= (bin packing: "
                 "sb3_r2.baselines.rollouts.make_rollout(name, dim, support=...))"
             )
+        if options is not None and options.polish_iters and polish is None:
+            raise ValueError(
+                "polish_iters > 0 needs the polish object: pass polish= (bin packing: "
+                "sb3_r2.baselines.polish.IncumbentPolish(iterations, support=..., seed=...))"
+            )
+        if polish is not None and not callable(polish):
+            raise ValueError(f"polish must be callable on (items, positions, sizes), got {polish!r}")
         if rollout is not None and not callable(rollout):
             raise ValueError(f"rollout must be a roll-out policy (callable on states and returns), got {rollout!r}")
         if isinstance(n_parallel_games, bool) or not isinstance(n_parallel_games, (int, np.integer)) or n_parallel_games < 1:
             raise ValueError(f"n_parallel_games must be an integer >= 1, got {n_parallel_games!r}")
-        levers = {"incumbent": incumbent, "rollout_mix": rollout_mix, "rollout": rollout}
+        levers = {"incumbent": incumbent, "rollout_mix": rollout_mix, "rollout": rollout, "polish": polish}
         with torch_threads(self.n_threads):
             return self._solve(
                 env_or_items,
@@ -165,9 +181,12 @@ class R2ZeroSolving:
                 rollout_mix=levers["rollout_mix"],
             )
             games = play_games(tree_search, sim, states, n_simulations=n_simulations).games
-            if not incumbent:
+            polish = levers["polish"] if hasattr(sim, "packing") else None
+            if not incumbent and polish is None:
                 return [_result(g) for g in games]
-            return [answer(g, env=sim, start=states[g.game], rollout=rollout) for g in games]
+            return [
+                answer(g, env=sim, start=states[g.game], rollout=rollout if incumbent else None, polish=polish) for g in games
+            ]
 
         def play_blocks(sim: Any, starts: list[Any]) -> list[dict[str, Any]]:
             out: list[dict[str, Any]] = []

@@ -79,6 +79,9 @@ class R2SearchOptions:
         alone.
     :param rollout: the name of the roll-out policy mixed in (bin packing: one of :data:`ROLLOUTS`); ``None`` without
         roll-outs, or where the problem has one roll-out only (the TSP).
+    :param polish_iters: bin packing: rounds of ruin and recreate on the answer (incumbent polishing,
+        :mod:`sb3_r2.baselines.polish`; ``R2Zero.solve`` then needs the polish object, ``polish=``); ``0``: off, the
+        default.
     """
 
     n_simulations: int
@@ -87,6 +90,7 @@ class R2SearchOptions:
     incumbent: bool = True
     rollout_mix: float = 0.0
     rollout: str | None = None
+    polish_iters: int = 0
 
 
 def resolve_search_options(
@@ -99,14 +103,22 @@ def resolve_search_options(
     incumbent: bool | None = None,
     rollout_mix: float | None = None,
     rollout: str | None = None,
+    polish_iters: int | None = None,
 ) -> R2SearchOptions:
     """The :class:`R2SearchOptions` of a solve of ``problem`` instances of dimension ``dim``: the settings given
     (``None``: not given) are kept, every other one takes its default (see the module's docstring).
 
     :param problem: ``"binpack"`` or ``"tsp"``.
     :param dim: bin packing: 2 or 3 (the roll-out and the simulations with roll-outs depend on it).
-    :raises ValueError: bin packing: an unknown ``rollout``, or a 2D-only one for 3D instances.
+    :param polish_iters: rounds of incumbent polishing (``None``: ``0``, off).
+    :raises ValueError: bin packing: an unknown ``rollout``, or a 2D-only one for 3D instances; a negative
+        ``polish_iters``, or one above 0 on the TSP.
     """
+    polish_iters = 0 if polish_iters is None else polish_iters
+    if isinstance(polish_iters, bool) or not isinstance(polish_iters, int) or polish_iters < 0:
+        raise ValueError(f"polish_iters must be an integer >= 0, got {polish_iters!r}")
+    if polish_iters and problem != "binpack":
+        raise ValueError("incumbent polishing packs bins: polish_iters applies to bin packing only")
     if problem == "tsp":
         search = R2_TSP_SEARCH if search is None else search
         rollout_mix = R2_TSP_ROLLOUT_MIX if rollout_mix is None else rollout_mix
@@ -126,6 +138,7 @@ def resolve_search_options(
         incumbent=incumbent is not False,
         rollout_mix=rollout_mix,
         rollout=rollout,
+        polish_iters=polish_iters,
     )
 
 
