@@ -56,6 +56,19 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help="rectpack's wall seconds per instance (default: its 2 s); on a loaded machine 2 s of wall time leave it a "
         "fraction of its CPU time (its arm is then rectpack-{T}s)",
     )
+    p.add_argument(
+        "--polish-iters",
+        type=int,
+        default=0,
+        help="the r2 arms polish their answers by this many rounds of ruin and recreate (--polish-iters; default: 0, "
+        "off); the arm is then NAME+polishN",
+    )
+    p.add_argument(
+        "--simulations",
+        type=int,
+        default=None,
+        help="the r2 arms' simulations per move (default: r2's own, 64 in 3D, 128 in 2D); the arm is then NAME@S",
+    )
     return p.parse_args(argv)
 
 
@@ -72,13 +85,18 @@ def run(args: argparse.Namespace) -> dict[tuple[int, int], dict[str, dict]]:
             label = arm
             if arm == "rectpack" and args.rectpack_time_limit is not None:
                 label = f"rectpack-{args.rectpack_time_limit:g}s"
+            if arm != "rectpack":
+                label += (f"+polish{args.polish_iters}" if args.polish_iters else "") + (
+                    f"@{args.simulations}" if args.simulations is not None else ""
+                )
             path = os.path.join(args.out, "solutions", f"{dim}d_{n}_{label}.json")
             cpu_path = os.path.join(args.out, "cpu", f"{dim}d_{n}_{label}.json")
             if not os.path.exists(path):
                 if arm == "rectpack":
                     method, opts = "rectpack", SolveOptions(time_limit=args.rectpack_time_limit)
                 else:
-                    method, opts = "r2", SolveOptions(rollout=arm)
+                    method = "r2"
+                    opts = SolveOptions(rollout=arm, polish_iters=args.polish_iters or None, simulations=args.simulations)
                 t0 = time.process_time()
                 _, kept = solve_to_file(path, inst, method, opts)
                 cpu = (time.process_time() - t0) / len(inst) if kept == 0 else None

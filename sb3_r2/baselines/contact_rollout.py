@@ -24,11 +24,19 @@ from sb3_r2.baselines.rollout_base import CompletionRollout
 
 __all__ = ["ContactRollout", "contact_complete"]
 
+#: the roof of a box with nothing above it
+_NO_ROOF = np.iinfo(np.int64).max
+
 
 @nb.njit(cache=True, nogil=True)
 def _contact(lo, hi, p, box_lo, box_hi, ext):  # pragma: no cover - compiled
     """Area of the faces of the box ``[box_lo, box_hi)`` that touch the floor and walls (coordinate 0), the faces of
-    the minimal bin ``ext`` or one of the ``p`` placed items (a length in 2D)."""
+    the minimal bin ``ext`` or one of the ``p`` placed items (a length in 2D).
+
+    One pass over the items: an item shares a face with the box along axis ``a`` exactly when their intervals along
+    ``a`` meet end to end (overlap 0) and overlap (positively) along every other axis; an item apart along some axis
+    (negative overlap) is left as soon as that axis is seen. The areas are integers, so the float sum is exact
+    whatever its order."""
     d = box_lo.shape[0]
     total = 0.0
     for a in range(d):
@@ -40,25 +48,57 @@ def _contact(lo, hi, p, box_lo, box_hi, ext):  # pragma: no cover - compiled
             total += face
         if box_hi[a] == ext[a]:
             total += face
-        for j in range(p):
-            if hi[j, a] != box_lo[a] and lo[j, a] != box_hi[a]:
-                continue
-            share = 1.0
-            for b in range(d):
-                if b != a:
-                    o = min(hi[j, b], box_hi[b]) - max(lo[j, b], box_lo[b])
-                    if o <= 0:
-                        share = 0.0
-                        break
-                    share *= float(o)
+    for j in range(p):
+        share = 1.0
+        touching = -1
+        for b in range(d):
+            o = min(hi[j, b], box_hi[b]) - max(lo[j, b], box_lo[b])
+            if o < 0 or (o == 0 and touching >= 0):
+                touching = -2
+                break
+            if o == 0:
+                touching = b
+            else:
+                share *= float(o)
+        if touching >= 0:
             total += share
     return total
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _contact_beats(c, touch, low, top, e, r, best_cost, best_touch, best_pos, best_top, best_e, best_r, g):  # pragma: no cover
+    """Whether a move beats the best: lower cost, then more contact, then ``ep``'s order of the rest (bottom, top,
+    the other coordinates from axis ``g - 1`` down), then the lower point index, then the lower orientation index (the
+    first in a visit of the points in order, each point's orientations in order)."""
+    if c != best_cost:
+        return c < best_cost
+    if touch != best_touch:
+        return touch > best_touch
+    if low[g] != best_pos[g]:
+        return low[g] < best_pos[g]
+    if top != best_top:
+        return top < best_top
+    for a in range(g - 1, -1, -1):
+        if low[a] != best_pos[a]:
+            return low[a] < best_pos[a]
+    if e != best_e:
+        return e < best_e
+    return r < best_r
 
 
 @nb.njit(cache=True, nogil=True)
 def _contact_kernel(todo, lo0, hi0, support):  # pragma: no cover - compiled
     """Corners and sizes of the items ``todo`` (rows in placement order) placed by the contact greedy after the placed
-    prefix ``lo0``/``hi0`` (rows in placement order)."""
+    prefix ``lo0``/``hi0`` (rows in placement order).
+
+    Per item, the move kept is the least of a total key (:func:`_contact_beats`), so the moves may be visited in any
+    order: those whose cost at the floor (a lower bound of their cost: the fall only lowers an item, and the bin cost
+    is monotone in the extents) is the least go first, so that the best cost is found early and a move whose bound
+    exceeds it is skipped before its fall; a fall that lifts the cost past the best ends there, the overlap check
+    reads only the items under the move's footprint (found by the fall), and the contact is computed for legal moves
+    of the best cost only. The packings are those of the kernel's first version, which visited every move in point
+    then orientation order and evaluated each in full (``tests/test_contact_rollout.py`` keeps it as the reference).
+    """
     p0, d = lo0.shape
     g = d - 1
     n_t = todo.shape[0]
@@ -82,6 +122,10 @@ def _contact_kernel(todo, lo0, hi0, support):  # pragma: no cover - compiled
     box_hi = np.empty(d, np.int64)
     new_ext = np.empty(d, np.int64)
     best_pos = np.zeros(d, np.int64)
+    bound = np.empty(eps.shape[0], np.float64)
+    zr = np.empty(perms.shape[0], np.int64)
+    roof = np.empty(perms.shape[0], np.int64)
+    held = np.empty(perms.shape[0], np.bool_)
     out_pos = np.empty((n_t, d), np.int64)
     out_size = np.empty((n_t, d), np.int64)
     p = p0
@@ -102,25 +146,61 @@ def _contact_kernel(todo, lo0, hi0, support):  # pragma: no cover - compiled
                     break
             if not dup:
                 r_n += 1
-        found = False
-        best_cost, best_touch, best_r = 0.0, 0.0, 0
+        least = np.inf
         for e in range(n_e):
+            low = np.inf
             for r in range(r_n):
-                if found:  # the cost at the floor bounds the move's cost from below
-                    for a in range(g):
-                        trial[a] = max(ext[a], eps[e, a] + orient[r, a])
-                    trial[g] = max(ext[g], orient[r, g])
-                    if _cost(trial, d) > best_cost:
-                        continue
-                z = 0
-                for j in range(p):
+                for a in range(g):
+                    trial[a] = max(ext[a], eps[e, a] + orient[r, a])
+                trial[g] = max(ext[g], orient[r, g])
+                low = min(low, _cost(trial, d))
+            bound[e] = low
+            least = min(least, low)
+        found = False
+        best_cost, best_touch, best_r, best_e, best_top = 0.0, 0.0, 0, 0, 0
+        for q in range(2 * n_e):
+            e = q % n_e
+            if (bound[e] != least) != (q >= n_e):  # the points of the least bound first, then the others
+                continue
+            if found and bound[e] > best_cost:
+                continue
+            # every orientation's fall, overlap and support in one pass over the items: an item can only hold, or
+            # be in the way of, a box at this point if it reaches past the point along the footprint's axes
+            for r in range(r_n):
+                zr[r], roof[r], held[r] = 0, _NO_ROOF, False
+            for j in range(p):
+                past = True
+                for a in range(g):
+                    if not eps[e, a] < hi[j, a]:
+                        past = False
+                        break
+                if not past:
+                    continue
+                below = hi[j, g] <= eps[e, g]
+                for r in range(r_n):
                     f = True
                     for a in range(g):
-                        if not (lo[j, a] < eps[e, a] + orient[r, a] and eps[e, a] < hi[j, a]):
+                        if not lo[j, a] < eps[e, a] + orient[r, a]:
                             f = False
                             break
-                    if f and hi[j, g] <= eps[e, g] and hi[j, g] > z:
-                        z = hi[j, g]
+                    if not f:  # the footprints do not overlap (open intervals)
+                        continue
+                    if not below:  # the lowest bottom above the point caps the box
+                        roof[r] = min(roof[r], lo[j, g])
+                    elif hi[j, g] >= zr[r] and (hi[j, g] > zr[r] or not held[r]):
+                        # the highest top below the point: the box falls onto it; does one of those tops hold it?
+                        inside = True
+                        for a in range(g):
+                            c2 = 2 * eps[e, a] + orient[r, a]
+                            if c2 < 2 * lo[j, a] or c2 > 2 * hi[j, a]:
+                                inside = False
+                                break
+                        held[r] = inside or (held[r] and hi[j, g] == zr[r])
+                        zr[r] = hi[j, g]
+            for r in range(r_n):
+                z = zr[r]
+                if roof[r] < z + orient[r, g] or (support and z > 0 and not held[r]):
+                    continue
                 for a in range(g):
                     box_lo[a] = eps[e, a]
                 box_lo[g] = z
@@ -130,52 +210,13 @@ def _contact_kernel(todo, lo0, hi0, support):  # pragma: no cover - compiled
                 c = _cost(new_ext, d)
                 if found and c > best_cost:
                     continue
-                ok = True
-                for j in range(p):
-                    inter = True
-                    for a in range(d):
-                        if not (lo[j, a] < box_hi[a] and box_lo[a] < hi[j, a]):
-                            inter = False
-                            break
-                    if inter:
-                        ok = False
-                        break
-                if ok and support and z > 0:
-                    ok = False
-                    for j in range(p):
-                        if hi[j, g] == z:
-                            inside = True
-                            for a in range(g):
-                                c2 = box_lo[a] + box_hi[a]
-                                if c2 < 2 * lo[j, a] or c2 > 2 * hi[j, a]:
-                                    inside = False
-                                    break
-                            if inside:
-                                ok = True
-                                break
-                if not ok:
-                    continue
                 touch = _contact(lo, hi, p, box_lo, box_hi, new_ext)
-                if found:
-                    if c == best_cost:
-                        if touch < best_touch:
-                            continue
-                        if touch == best_touch:
-                            # ep's order of the rest: bottom, top, the other coordinates from axis g - 1 down
-                            key_new = False
-                            if box_lo[g] != best_pos[g]:
-                                key_new = box_lo[g] < best_pos[g]
-                            elif box_hi[g] != best_pos[g] + orient[best_r, g]:
-                                key_new = box_hi[g] < best_pos[g] + orient[best_r, g]
-                            else:
-                                for a in range(g - 1, -1, -1):
-                                    if box_lo[a] != best_pos[a]:
-                                        key_new = box_lo[a] < best_pos[a]
-                                        break
-                            if not key_new:
-                                continue
+                if found and not _contact_beats(
+                    c, touch, box_lo, box_hi[g], e, r, best_cost, best_touch, best_pos, best_top, best_e, best_r, g
+                ):
+                    continue
                 found = True
-                best_cost, best_touch, best_r = c, touch, r
+                best_cost, best_touch, best_r, best_e, best_top = c, touch, r, e, box_hi[g]
                 for a in range(d):
                     best_pos[a] = box_lo[a]
         n_e = _place(found, best_pos, orient, best_r, lo, hi, ext, out_pos, out_size, t, p, eps, n_e, new)
