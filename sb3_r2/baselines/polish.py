@@ -5,8 +5,9 @@ the ruin and recreate principle"), with the related-items removal of Shaw's larg
 "Using constraint programming and local search methods to solve vehicle routing problems"). Each iteration:
 
 1. **ruin**: remove the items that touch one far face of the minimal bin (those that set the cost ``C`` along that
-   axis) and the items nearest to one of them (Shaw's relatedness, by the distance between the items' centres), or,
-   one iteration in three, a region alone: a random item and its nearest items. With the support rule, an item left
+   axis; half the time the face that fewest items touch, else a random one) and the items nearest to one of them
+   (Shaw's relatedness, by the distance between the items' centres), or, one iteration in three, a region alone: a
+   random item and its nearest items. With the support rule, an item left
    without support under its centre of gravity is removed too, until every kept item stands;
 2. **recreate**: re-place the removed items after the kept ones with a roll-out's greedy
    (:func:`sb3_r2.baselines.ep_rollout._complete_kernel`, the least bin cost first, or
@@ -127,6 +128,8 @@ def polish_packing(
             k = int(rng.integers(2, max(3, n // 3) + 1))
         else:
             axis = int(rng.integers(d))
+            if rng.integers(2) == 0:  # half the time the face with the fewest items: the nearest to being emptied
+                axis = int(np.argmin((hi == ext).sum(axis=0)))
             face = np.flatnonzero(hi[:, axis] == ext[axis])
             remove[face] = True
             anchor = int(face[rng.integers(len(face))])
