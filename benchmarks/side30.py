@@ -12,6 +12,8 @@ generator and seeds (:func:`sb3_r2.experiments.benchmark.test_set` at side 30: t
   the name of the 20-instance runs before it); not run unless named;
 - ``r2-contact``: ``r2 --rollout ep-contact`` (3D's better roll-out, 10.7 s per 3D-50 instance); not run unless
   named;
+- ``r2-polish``: ``r2 --polish-iters 1000 --simulations 56``: the answer polished by ruin and recreate, the search
+  8 simulations short of the default to pay for it (docs/search_levers.md, "Incumbent polishing"); not run unless named;
 - ``r2-paper``: ``r2 --rollout-mix 0``: the paper's search, 300 simulations, the network's values alone (and the
   incumbent); not run unless named (44 s per 3D-50 instance);
 - ``r2-net``: the same network alone, over the env's full candidate set;
@@ -79,6 +81,7 @@ METHODS: dict[str, tuple[str, dict, bool]] = {
     "r2-mix": ("r2", {"rollout_mix": 0.5, "simulations": 64}, False),
     "r2-paper": ("r2", {"rollout_mix": 0.0}, False),
     "r2-contact": ("r2", {"rollout": "ep-contact"}, False),
+    "r2-polish": ("r2", {"polish_iters": 1000, "simulations": 56}, False),
     "r2-net": ("r2-net", {}, False),
     "ep-16x16": ("ep", {"starts": 16, "beam": 16}, False),
     "ep-time": ("ep-time", {"starts": 16, "beam": 16}, True),
@@ -89,7 +92,7 @@ METHODS: dict[str, tuple[str, dict, bool]] = {
 }
 TWO_D_ONLY = {"rectpack"}
 #: run only when named in --methods
-NOT_BY_DEFAULT = ("r2-mix", "r2-paper", "r2-contact", "cpsat-10s")
+NOT_BY_DEFAULT = ("r2-mix", "r2-paper", "r2-contact", "r2-polish", "cpsat-10s")
 
 
 def _cell(name: str) -> tuple[int, int]:
