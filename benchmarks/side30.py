@@ -8,10 +8,10 @@ generator and seeds (:func:`sb3_r2.experiments.benchmark.test_set` at side 30: t
   into the leaf values at ``lambda = 0.5``, 64 simulations in 3D and 128 in 2D, the incumbent, the model's PUCT
   search; docs/search_levers.md), with the shipped
   model nearest to the cell, or ``--model-dir``'s;
-- ``r2-mix``: ``r2`` with ``--rollout-mix 0.5 --simulations 64`` spelled out (the default since the 100-instance run;
-  the name of the 20-instance runs before it); not run unless named;
-- ``r2-contact``: ``r2 --rollout ep-contact`` (3D's better roll-out, 10.7 s per 3D-50 instance); not run unless
-  named;
+- ``r2-mix``: ``r2 --rollout-mix 0.5 --simulations 64 --polish-iters 0``: the default from the 100-instance run
+  until the 3D polish (the 2D default still, at 128 simulations there: 64 here); not run unless named;
+- ``r2-contact``: ``r2 --rollout ep-contact --polish-iters 0`` (3D's better roll-out, 10.7 s per 3D-50 instance);
+  not run unless named;
 - ``r2-polish``: ``r2 --polish-iters 1000 --simulations 56``: the answer polished by ruin and recreate, the search
   8 simulations short of the default to pay for it (docs/search_levers.md, "Incumbent polishing"); not run unless named;
 - ``r2-paper``: ``r2 --rollout-mix 0``: the paper's search, 300 simulations, the network's values alone (and the
@@ -78,9 +78,9 @@ CELLS = ["3d-10", "3d-20", "3d-30", "3d-50", "2d-10", "2d-20", "2d-30", "2d-50"]
 #: label -> (method, options over SolveOptions(), whether it gets R2's time)
 METHODS: dict[str, tuple[str, dict, bool]] = {
     "r2": ("r2", {}, False),
-    "r2-mix": ("r2", {"rollout_mix": 0.5, "simulations": 64}, False),
+    "r2-mix": ("r2", {"rollout_mix": 0.5, "simulations": 64, "polish_iters": 0}, False),
     "r2-paper": ("r2", {"rollout_mix": 0.0}, False),
-    "r2-contact": ("r2", {"rollout": "ep-contact"}, False),
+    "r2-contact": ("r2", {"rollout": "ep-contact", "polish_iters": 0}, False),
     "r2-polish": ("r2", {"polish_iters": 1000, "simulations": 56}, False),
     "r2-net": ("r2-net", {}, False),
     "ep-16x16": ("ep", {"starts": 16, "beam": 16}, False),

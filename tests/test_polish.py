@@ -17,7 +17,12 @@ from sb3_r2.baselines.polish import IncumbentPolish, polish_packing
 from sb3_r2.envs import check_packing
 from sb3_r2.envs.generator import generate
 from sb3_r2.envs.geometry import packing_cost, packing_reward
-from sb3_r2.search.options import resolve_search_options
+from sb3_r2.search.options import (
+    MIXED_DEFAULT_SIMULATIONS,
+    POLISHED_DEFAULT_SIMULATIONS,
+    R2_DEFAULT_POLISH_ITERS,
+    resolve_search_options,
+)
 
 
 def _greedy(items: np.ndarray, support: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -117,8 +122,15 @@ def test_bad_settings_are_refused_in_one_line(kwargs, message):
 
 
 def test_search_options_take_polish_iters_on_bin_packing_only():
-    assert resolve_search_options("binpack", 3).polish_iters == 0
+    # the default: on in 3D with roll-outs mixed in, at fewer simulations; off in 2D, without roll-outs and on the TSP
+    default = resolve_search_options("binpack", 3)
+    assert (default.polish_iters, default.n_simulations) == (R2_DEFAULT_POLISH_ITERS[3], POLISHED_DEFAULT_SIMULATIONS[3])
+    assert resolve_search_options("binpack", 3, polish_iters=0).n_simulations == MIXED_DEFAULT_SIMULATIONS[3]
+    assert resolve_search_options("binpack", 3, rollout_mix=0).polish_iters == 0
+    assert resolve_search_options("binpack", 2).polish_iters == 0
+    assert resolve_search_options("tsp").polish_iters == 0
     assert resolve_search_options("binpack", 3, polish_iters=7).polish_iters == 7
+    assert resolve_search_options("binpack", 3, polish_iters=7, n_simulations=9).n_simulations == 9
     with pytest.raises(ValueError, match="bin packing only"):
         resolve_search_options("tsp", polish_iters=3)
     with pytest.raises(ValueError, match="polish_iters must be"):
@@ -138,7 +150,7 @@ def test_r2_answers_are_polished_feasible_and_never_worse():
     from sb3_r2.baselines.search_methods import solve_r2_batch
 
     items = [generate(3, 12, 10, np.random.default_rng(k)) for k in range(3)]
-    plain = solve_r2_batch(items, 3, SolveOptions(simulations=4))
+    plain = solve_r2_batch(items, 3, SolveOptions(simulations=4, polish_iters=0))
     polished = solve_r2_batch(items, 3, SolveOptions(simulations=4, polish_iters=100))
     again = solve_r2_batch(items, 3, SolveOptions(simulations=4, polish_iters=100))
     for it, a, b, c in zip(items, plain, polished, again):
@@ -177,20 +189,22 @@ def test_the_header_names_polish_iters_and_a_resume_with_another_is_refused(tmp_
 
 
 def test_a_run_without_polishing_writes_the_header_of_before(tmp_path, monkeypatch):
-    """``polish_iters`` 0 or unset is left out of the header: the files of runs from before polishing resume."""
+    """``polish_iters`` 0, or unset where its default is off (2D), is left out of the header: the files of runs
+    without polishing from before it existed resume; unset in 3D, its default is in the header."""
     from sb3_r2.baselines import runner
     from sb3_r2.envs import load_instances
     from sb3_r2.experiments.cli import main
 
-    inst = tmp_path / "inst.json"
-    assert main(["generate", "--dim", "3", "--n-items", "4", "--count", "1", "--seed", "1", "--out", str(inst)]) == 0
     runs, real = [], runner.open_appended_solutions
     monkeypatch.setattr(runner, "open_appended_solutions", lambda path, dim, run: runs.append(run) or real(path, dim, run))
-    for k, iters in enumerate((None, 0)):
+    for k, (dim, iters) in enumerate(((3, 0), (2, None), (2, 0), (3, None))):
+        inst = tmp_path / f"inst{dim}.json"
+        assert main(["generate", "--dim", str(dim), "--n-items", "4", "--count", "1", "--seed", "1", "--out", str(inst)]) == 0
         runner.solve_to_file(
             tmp_path / f"sol{k}.json", load_instances(inst), "r2", SolveOptions(simulations=2, polish_iters=iters)
         )
-    assert len(runs) == 2 and all("polish_iters" not in run["options"] for run in runs)
+    assert len(runs) == 4 and all("polish_iters" not in run["options"] for run in runs[:3])
+    assert runs[3]["options"]["polish_iters"] == 1000
 
 
 def test_cli_refuses_polish_iters_for_other_methods(tmp_path, instances_file, one_line_error):

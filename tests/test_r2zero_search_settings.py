@@ -161,8 +161,9 @@ def test_solve_rejects_bad_search_values(flags, capsys):
 @pytest.mark.parametrize(
     "flags,expected",
     [
-        ([], (64, None, None)),  # the mixed search's 3D default
-        (["--search", "puct"], (64, "puct", None)),
+        ([], (56, None, None)),  # the mixed search's 3D default, polished at fewer simulations
+        (["--search", "puct"], (56, "puct", None)),
+        (["--polish-iters", "0"], (64, None, None)),  # unpolished: the mixed search's own count
         (["--rollout-mix", "0"], (300, None, None)),  # the paper's search
         (["--rollout-mix", "0", "--search", "gumbel"], (GUMBEL_DEFAULT_SIMULATIONS, "gumbel", None)),
         (["--search", "gumbel", "--simulations", "7", "--max-considered-actions", "3"], (7, "gumbel", 3)),

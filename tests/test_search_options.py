@@ -19,6 +19,8 @@ from sb3_r2.search.options import (
     GUMBEL_DEFAULT_SIMULATIONS,
     MIXED_DEFAULT_SIMULATIONS,
     PAPER_SIMULATIONS,
+    POLISHED_DEFAULT_SIMULATIONS,
+    R2_DEFAULT_POLISH_ITERS,
     R2_DEFAULT_ROLLOUT,
     R2_DEFAULT_ROLLOUT_MIX,
     R2_TSP_ROLLOUT_MIX,
@@ -32,12 +34,15 @@ from sb3_r2.search.options import (
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_the_bin_packing_defaults(dim):
+    polished = R2_DEFAULT_POLISH_ITERS[dim] > 0
     assert resolve_search_options("binpack", dim) == R2SearchOptions(
-        n_simulations=MIXED_DEFAULT_SIMULATIONS[dim],
+        n_simulations=POLISHED_DEFAULT_SIMULATIONS[dim] if polished else MIXED_DEFAULT_SIMULATIONS[dim],
         incumbent=True,
         rollout_mix=R2_DEFAULT_ROLLOUT_MIX,
         rollout=R2_DEFAULT_ROLLOUT[dim],
+        polish_iters=R2_DEFAULT_POLISH_ITERS[dim],
     )
+    assert (R2_DEFAULT_POLISH_ITERS[2], R2_DEFAULT_POLISH_ITERS[3]) == (0, 1000)
     assert resolve_search_options("binpack", dim, rollout_mix=0).n_simulations == PAPER_SIMULATIONS
     assert resolve_search_options("binpack", dim, rollout_mix=0, search="gumbel").n_simulations == GUMBEL_DEFAULT_SIMULATIONS
     assert resolve_search_options("binpack", dim, rollout_mix=0).rollout is None
@@ -142,17 +147,26 @@ def test_a_solve_decides_its_defaults_once(tmp_path, monkeypatch):
 
 
 def test_r2zero_solve_with_the_resolved_options_packs_as_the_command_line_method():
+    from sb3_r2.baselines.polish import IncumbentPolish
     from sb3_r2.baselines.rollouts import make_rollout
     from sb3_r2.r2zero.inference import load_model
 
     items = generate(3, 5, 10, np.random.default_rng(5))
     opts = resolve_search_options("binpack", 3, n_simulations=8)
     model = load_model(None, 3, n_items=5, side=10)
-    direct = model.solve(items, options=opts, rollout=make_rollout(opts.rollout, 3))
+    assert opts.polish_iters > 0  # the 3D default polishes: the same polish object, seeded by the solve's seed (0)
+    direct = model.solve(
+        items, options=opts, rollout=make_rollout(opts.rollout, 3), polish=IncumbentPolish(opts.polish_iters, seed=0)
+    )
     method = search_methods.solve_r2(items, 3, SolveOptions(simulations=8))
     assert np.array_equal(direct["positions"], method.positions) and np.array_equal(direct["sizes"], method.sizes)
     one_by_one = model.solve(
-        items, n_simulations=8, rollout_mix=opts.rollout_mix, rollout=make_rollout(opts.rollout, 3), incumbent=True
+        items,
+        n_simulations=8,
+        rollout_mix=opts.rollout_mix,
+        rollout=make_rollout(opts.rollout, 3),
+        incumbent=True,
+        polish=IncumbentPolish(opts.polish_iters, seed=0),
     )
     assert np.array_equal(one_by_one["positions"], direct["positions"])
     with pytest.raises(ValueError, match="either as options= or one by one"):

@@ -26,9 +26,10 @@ from sb3_r2.experiments.cli import main
 @pytest.mark.parametrize(
     "method, problem, dim, given, mix, sims",
     [
-        ("r2", "binpack", 3, {}, R2_DEFAULT_ROLLOUT_MIX, 64),
+        ("r2", "binpack", 3, {}, R2_DEFAULT_ROLLOUT_MIX, 56),  # polished, at fewer simulations
+        ("r2", "binpack", 3, {"polish_iters": 0}, R2_DEFAULT_ROLLOUT_MIX, 64),
         ("r2", "binpack", 2, {}, R2_DEFAULT_ROLLOUT_MIX, 128),
-        ("r2-cpsat", "binpack", 3, {}, R2_DEFAULT_ROLLOUT_MIX, 64),
+        ("r2-cpsat", "binpack", 3, {}, R2_DEFAULT_ROLLOUT_MIX, 56),
         ("r2", "binpack", 2, {"rollout_mix": 0.0}, 0.0, PAPER_SIMULATIONS),
         ("r2", "binpack", 3, {"rollout_mix": 0.0, "search": "gumbel"}, 0.0, GUMBEL_DEFAULT_SIMULATIONS),
         ("r2", "binpack", 3, {"simulations": 300}, R2_DEFAULT_ROLLOUT_MIX, 300),
@@ -49,12 +50,13 @@ def test_unset_settings_take_the_method_default(method, problem, dim, given, mix
 
 
 def test_default_r2_is_the_mixed_search():
-    """``solve_r2`` with nothing set plays exactly the explicit ``lambda = 0.5``, 64-simulation search."""
+    """``solve_r2`` with nothing set plays exactly the explicit ``lambda = 0.5``, 56-simulation search polished by
+    1000 rounds in 3D."""
     items = generate(3, 8, 10, np.random.default_rng(3))
     default = solve_r2(items, 3, SolveOptions())
-    explicit = solve_r2(items, 3, SolveOptions(rollout_mix=0.5, simulations=64))
-    paper = solve_r2(items, 3, SolveOptions(rollout_mix=0.0, simulations=64))
-    assert default.extra["simulations"] == 64
+    explicit = solve_r2(items, 3, SolveOptions(rollout_mix=0.5, simulations=56, polish_iters=1000))
+    paper = solve_r2(items, 3, SolveOptions(rollout_mix=0.0, simulations=64, polish_iters=0))
+    assert default.extra["simulations"] == 56 and "polished" in default.extra
     assert np.array_equal(default.positions, explicit.positions) and np.array_equal(default.sizes, explicit.sizes)
     assert default.extra == explicit.extra
     # the roll-outs change the search: its answer may come from one of them, never the plain search's

@@ -81,7 +81,8 @@ class SolveOptions:
     :param rollout: ``r2``'s roll-out policy when it mixes roll-outs, one of :data:`~sb3_r2.search.options.ROLLOUTS`;
         ``None``: :data:`~sb3_r2.search.options.R2_DEFAULT_ROLLOUT` of the dimension.
     :param polish_iters: ``r2`` on bin packing polishes its answer by this many rounds of ruin and recreate
-        (:mod:`sb3_r2.baselines.polish`, seeded by ``seed``); ``None``: ``0``, off.
+        (:mod:`sb3_r2.baselines.polish`, seeded by ``seed``); ``None``: the default of
+        :func:`~sb3_r2.search.options.resolve_search_options` (1000 in 3D with roll-outs mixed in, else 0, off).
     :param trees: ``r2`` solves this many instances of a file together in lockstep (one network call per
         simulation wave for all); the same packings, ``seconds`` is then the batch's time per instance; ``None``: 1.
     :param extra: method-specific options.
@@ -145,8 +146,18 @@ def method_defaults(method: str, opts: SolveOptions, problem: str = "binpack", d
         changes = _tsp_r2_defaults(opts)
     elif method in _MIXED_BY_DEFAULT and problem == "binpack":
         r2 = search_options(opts, problem, dim)
-        given = {"rollout_mix": opts.rollout_mix, "rollout": opts.rollout, "simulations": opts.simulations}
-        resolved = {"rollout_mix": r2.rollout_mix, "rollout": r2.rollout, "simulations": r2.n_simulations}
+        given = {
+            "rollout_mix": opts.rollout_mix,
+            "rollout": opts.rollout,
+            "simulations": opts.simulations,
+            "polish_iters": opts.polish_iters,
+        }
+        resolved = {
+            "rollout_mix": r2.rollout_mix,
+            "rollout": r2.rollout,
+            "simulations": r2.n_simulations,
+            "polish_iters": r2.polish_iters,
+        }
         changes = {k: v for k, v in resolved.items() if given[k] is None and v is not None}
     else:
         check_rollout(opts.rollout, dim)

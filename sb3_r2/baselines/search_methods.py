@@ -42,7 +42,8 @@ def solve_r2(items: np.ndarray, dim: int, opts: SolveOptions) -> SolveResult:
     """The search guided by the network, ``opts.simulations`` per move (``opts.search``: the model's by default;
     ``opts.incumbent``, ``opts.rollout_mix``: the search-side levers of docs/search_levers.md; unset settings take
     :func:`~sb3_r2.baselines.method_defaults`: roll-outs of ``opts.rollout`` (``R2_DEFAULT_ROLLOUT`` of the dimension)
-    mixed in at ``lambda = 0.5``, 64 simulations in 3D and 128 in 2D)."""
+    mixed in at ``lambda = 0.5``, 128 simulations in 2D; in 3D 56 and the answer polished by 1000 rounds of ruin and
+    recreate)."""
     return solve_r2_batch([items], dim, opts)[0]
 
 

@@ -136,7 +136,8 @@ def add_solve_options(
         metavar="N",
         help="--method r2 on bin packing: polish the answer by N rounds of ruin and recreate (re-place the items of a "
         "far face of the bin and their neighbours with a roll-out's greedy, keep a packing of no higher cost; seeded by "
-        "--seed; default: 0, off)",
+        "--seed; default: 1000 in 3D with roll-outs mixed in, at 56 simulations per move unless --simulations, else 0, off; "
+        "0 turns it off)",
     )
     p.add_argument(
         "--trees",

@@ -9,6 +9,8 @@ defaults, and where they were measured (docs/search_levers.md, docs/results.md, 
   ``(1 - lambda) v + lambda z``, Silver et al. 2016), with the roll-out :data:`R2_DEFAULT_ROLLOUT` of the dimension
   and :data:`MIXED_DEFAULT_SIMULATIONS` of it; without roll-outs, :data:`PAPER_SIMULATIONS` (the R2 paper's sec. 5)
   for PUCT and :data:`GUMBEL_DEFAULT_SIMULATIONS` for Gumbel AlphaZero;
+* bin packing in 3D, with roll-outs mixed in: the answer polished by :data:`R2_DEFAULT_POLISH_ITERS` rounds of ruin
+  and recreate (:mod:`sb3_r2.baselines.polish`) at :data:`POLISHED_DEFAULT_SIMULATIONS`;
 * TSP: :data:`R2_TSP_SEARCH` at :data:`R2_TSP_SIMULATIONS` and :data:`R2_TSP_ROLLOUT_MIX`;
 * both: the incumbent answer on (Schadd et al. 2008); the search kind and Gumbel's ``m`` the model's own.
 
@@ -26,6 +28,8 @@ __all__ = [
     "MIXED_DEFAULT_SIMULATIONS",
     "PAPER_SIMULATIONS",
     "R2_DEFAULT_ROLLOUT",
+    "POLISHED_DEFAULT_SIMULATIONS",
+    "R2_DEFAULT_POLISH_ITERS",
     "R2_DEFAULT_ROLLOUT_MIX",
     "R2_TSP_ROLLOUT_MIX",
     "R2_TSP_SEARCH",
@@ -57,6 +61,13 @@ R2_DEFAULT_ROLLOUT = {2: "guillotine", 3: "ep"}
 #: simulations per move of a bin-packing search that mixes roll-outs, by dimension, when none are given
 #: (docs/results.md: the 3D count keeps a 50-item side-30 instance within its time budget on one core)
 MIXED_DEFAULT_SIMULATIONS = {2: 128, 3: 64}
+#: rounds of incumbent polishing (ruin and recreate, :mod:`sb3_r2.baselines.polish`) of a bin-packing search that
+#: mixes roll-outs, by dimension, when none are given: on in 3D (the validation set of docs/search_levers.md,
+#: "Incumbent polishing", then the 100-instance side-30 test cells of docs/results.md); not measured in 2D
+R2_DEFAULT_POLISH_ITERS = {2: 0, 3: 1000}
+#: simulations per move of a 3D search that mixes roll-outs and polishes its answer, when none are given: fewer than
+#: :data:`MIXED_DEFAULT_SIMULATIONS`, so the polish fits in the same time
+POLISHED_DEFAULT_SIMULATIONS = {3: 56}
 #: simulations per move of the TSP search (the multi-start search of :mod:`sb3_r2.baselines.tsp.multi_start`)
 R2_TSP_SIMULATIONS = 8
 #: ``lambda`` of the TSP leaf values
@@ -110,16 +121,17 @@ def resolve_search_options(
 
     :param problem: ``"binpack"`` or ``"tsp"``.
     :param dim: bin packing: 2 or 3 (the roll-out and the simulations with roll-outs depend on it).
-    :param polish_iters: rounds of incumbent polishing (``None``: ``0``, off).
+    :param polish_iters: rounds of incumbent polishing (``None``: :data:`R2_DEFAULT_POLISH_ITERS` of the dimension
+        with roll-outs mixed in on bin packing, else ``0``, off).
     :raises ValueError: bin packing: an unknown ``rollout``, or a 2D-only one for 3D instances; a negative
         ``polish_iters``, or one above 0 on the TSP.
     """
-    polish_iters = 0 if polish_iters is None else polish_iters
-    if isinstance(polish_iters, bool) or not isinstance(polish_iters, int) or polish_iters < 0:
+    if polish_iters is not None and (isinstance(polish_iters, bool) or not isinstance(polish_iters, int) or polish_iters < 0):
         raise ValueError(f"polish_iters must be an integer >= 0, got {polish_iters!r}")
     if polish_iters and problem != "binpack":
         raise ValueError("incumbent polishing packs bins: polish_iters applies to bin packing only")
     if problem == "tsp":
+        polish_iters = 0
         search = R2_TSP_SEARCH if search is None else search
         rollout_mix = R2_TSP_ROLLOUT_MIX if rollout_mix is None else rollout_mix
         n_simulations = R2_TSP_SIMULATIONS if n_simulations is None else n_simulations
@@ -129,8 +141,13 @@ def resolve_search_options(
         rollout_mix = R2_DEFAULT_ROLLOUT_MIX if rollout_mix is None and problem == "binpack" else rollout_mix or 0.0
         if rollout_mix and rollout is None and problem == "binpack":
             rollout = R2_DEFAULT_ROLLOUT[d]
+        if polish_iters is None:
+            polish_iters = R2_DEFAULT_POLISH_ITERS[d] if rollout_mix and problem == "binpack" else 0
         if n_simulations is None:
-            n_simulations = default_simulations(d, search=search, rollout_mix=rollout_mix)
+            if polish_iters and rollout_mix and d in POLISHED_DEFAULT_SIMULATIONS:
+                n_simulations = POLISHED_DEFAULT_SIMULATIONS[d]
+            else:
+                n_simulations = default_simulations(d, search=search, rollout_mix=rollout_mix)
     return R2SearchOptions(
         n_simulations=n_simulations,
         search=search,
